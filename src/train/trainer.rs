@@ -6,8 +6,9 @@
 //! derived from the seed and the epoch / step number, and the optimiser moments are checkpointed, so a
 //! resumed run ends with the same weights as an uninterrupted one.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use candle_nn::VarMap;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -76,6 +77,9 @@ pub struct EpochReport {
     /// (split, mean total loss) per valid split.
     pub valid_loss: Vec<(String, f32)>,
 }
+
+/// Where stderr is not a terminal (a log file, a batch job) the bar is invisible: a plain line this often.
+const LOG_EVERY: Duration = Duration::from_secs(60);
 
 /// Everything a run needs besides data.
 pub struct Run<'a> {
@@ -148,6 +152,8 @@ pub fn train(run: &Run, train: &Dataset, valid: &[Dataset]) -> Result<Vec<EpochR
         );
         bar.set_prefix(format!("{}/{}", epoch + 1, opts.epochs));
         let start = Instant::now();
+        let log_lines = run.show_progress && !std::io::stderr().is_terminal();
+        let mut last_log = start;
         let (mut loss_sum, mut seen) = (0f32, 0usize);
         for (i, idx) in order.chunks(opts.batch_size).enumerate() {
             let refs: Vec<&Sample> = idx.iter().map(|&j| &train.samples[j]).collect();
@@ -160,13 +166,13 @@ pub fn train(run: &Run, train: &Dataset, valid: &[Dataset]) -> Result<Vec<EpochR
             loss_sum += l.total.to_scalar::<f32>()?;
             seen += refs.len();
             let rate = seen as f32 / start.elapsed().as_secs_f32();
+            let msg = format!("loss {:.3} (act {:.3} obj {:.3}) {rate:.1} samples/s", loss_sum / (i + 1) as f32, l.action, l.object);
+            if log_lines && last_log.elapsed() >= LOG_EVERY {
+                last_log = Instant::now();
+                eprintln!("epoch {}/{} step {}/{steps_per_epoch}: {msg}", epoch + 1, opts.epochs, i + 1);
+            }
             bar.set_position(i as u64 + 1);
-            bar.set_message(format!(
-                "loss {:.3} (act {:.3} obj {:.3}) {rate:.1} samples/s",
-                loss_sum / (i + 1) as f32,
-                l.action,
-                l.object
-            ));
+            bar.set_message(msg);
         }
         bar.finish();
         let samples_per_s = seen as f32 / start.elapsed().as_secs_f32();
