@@ -113,7 +113,8 @@ fn same_seed_gives_identical_weights_and_resume_is_exact() {
     let (a, b, c) = (tempdir("seed-a"), tempdir("seed-b"), tempdir("seed-c"));
     let reports = train(&run_in(&a, &w, &bb, false), &data, std::slice::from_ref(&valid)).unwrap();
     assert_eq!(reports.len(), 2);
-    assert!(reports[1].valid_loss[0].1.is_finite());
+    let v = &reports[1].valid[0];
+    assert!(v.loss.is_finite() && (0.0..=1.0).contains(&v.action_accuracy), "{v:?}");
     assert_eq!(reports[1].lr, 1e-4, "x0.1 decay at half the epochs");
     train(&run_in(&b, &w, &bb, false), &data, &[]).unwrap();
     assert_eq!(weights(&a), weights(&b), "same seed, same weights");

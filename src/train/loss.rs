@@ -26,6 +26,12 @@ fn nll_rows(logits: &Tensor, targets: &Tensor) -> Result<Tensor> {
     logp.gather(&targets.unsqueeze(1)?, 1)?.squeeze(1)?.neg()
 }
 
+/// Teacher-forced action accuracy: (argmax hits, real steps).
+pub fn action_hits(out: &Outputs, tg: &Targets) -> Result<(f32, f32)> {
+    let hits = out.action.argmax(D::Minus1)?.eq(&tg.actions)?.to_dtype(tg.step_mask.dtype())?;
+    Ok(((hits * &tg.step_mask)?.sum_all()?.to_scalar()?, tg.step_mask.sum_all()?.to_scalar()?))
+}
+
 pub fn losses(out: &Outputs, tg: &Targets) -> Result<Losses> {
     let (b, t, a) = out.action.dims3()?;
     let mask = tg.step_mask.flatten_all()?;

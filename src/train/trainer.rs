@@ -18,7 +18,7 @@ use crate::nn::{init_seeded, named_vars, var_builder, AdamW, Mode, Rng};
 use crate::policy::et::{Config, EpisodicTransformer};
 use crate::train::checkpoint::{self, CheckpointError, Manifest};
 use crate::train::data::{collate, DataError, FeatureStore, Sample};
-use crate::train::loss::losses;
+use crate::train::loss::{action_hits, losses};
 use crate::train::tokenize::WordVocab;
 use crate::vision::BackboneConfig;
 
@@ -74,8 +74,18 @@ pub struct EpochReport {
     pub lr: f64,
     pub train_loss: f32,
     pub samples_per_s: f32,
-    /// (split, mean total loss) per valid split.
-    pub valid_loss: Vec<(String, f32)>,
+    pub valid: Vec<ValidReport>,
+}
+
+/// Teacher-forced metrics on one valid split (means over batches, eval mode).
+#[derive(Debug, Clone, Serialize)]
+pub struct ValidReport {
+    pub split: String,
+    pub loss: f32,
+    pub action_loss: f32,
+    pub object_loss: f32,
+    /// Share of real steps whose argmax action is the expert's.
+    pub action_accuracy: f32,
 }
 
 /// Where stderr is not a terminal (a log file, a batch job) the bar is invisible: a plain line this often.
@@ -96,18 +106,30 @@ fn epoch_dir_name(epoch: usize) -> String {
     format!("epoch_{epoch:02}")
 }
 
-/// Mean loss over a dataset in eval mode (no dropout).
-pub fn eval_loss(model: &EpisodicTransformer, data: &Dataset, batch_size: usize, limit: usize) -> Result<f32, TrainError> {
+/// Teacher-forced metrics over a dataset in eval mode (no dropout).
+pub fn validate(model: &EpisodicTransformer, data: &Dataset, batch_size: usize, limit: usize) -> Result<ValidReport, TrainError> {
     let n = if limit == 0 { data.samples.len() } else { limit.min(data.samples.len()) };
-    let (mut sum, mut batches) = (0f32, 0usize);
+    let (mut sums, mut batches, mut hits, mut steps) = ([0f32; 3], 0usize, 0f32, 0f32);
     for chunk in data.samples[..n].chunks(batch_size) {
         let refs: Vec<&Sample> = chunk.iter().collect();
         let (batch, targets) = collate(&refs, &data.features)?;
         let out = model.forward(&batch, &mut Mode::Eval)?;
-        sum += losses(&out, &targets)?.total.to_scalar::<f32>()?;
+        let l = losses(&out, &targets)?;
+        for (sum, part) in sums.iter_mut().zip([l.total.to_scalar::<f32>()?, l.action, l.object]) {
+            *sum += part;
+        }
+        let (h, s) = action_hits(&out, &targets)?;
+        (hits, steps) = (hits + h, steps + s);
         batches += 1;
     }
-    Ok(if batches == 0 { f32::NAN } else { sum / batches as f32 })
+    let mean = |x: f32| if batches == 0 { f32::NAN } else { x / batches as f32 };
+    Ok(ValidReport {
+        split: data.name.clone(),
+        loss: mean(sums[0]),
+        action_loss: mean(sums[1]),
+        object_loss: mean(sums[2]),
+        action_accuracy: if steps == 0.0 { f32::NAN } else { hits / steps },
+    })
 }
 
 /// Train (or resume) and write a checkpoint folder per epoch under `run.out_dir`.
@@ -176,10 +198,7 @@ pub fn train(run: &Run, train: &Dataset, valid: &[Dataset]) -> Result<Vec<EpochR
         }
         bar.finish();
         let samples_per_s = seen as f32 / start.elapsed().as_secs_f32();
-        let mut valid_loss = Vec::new();
-        for v in valid {
-            valid_loss.push((v.name.clone(), eval_loss(&model, v, opts.batch_size, opts.valid_limit)?));
-        }
+        let valid = valid.iter().map(|v| validate(&model, v, opts.batch_size, opts.valid_limit)).collect::<Result<Vec<_>, _>>()?;
         manifest.epoch = epoch + 1;
         let name = epoch_dir_name(epoch + 1);
         checkpoint::save(&run.out_dir.join(&name), &manifest, run.words, &varmap, run.backbone.1, Some(&optim))?;
@@ -189,12 +208,16 @@ pub fn train(run: &Run, train: &Dataset, valid: &[Dataset]) -> Result<Vec<EpochR
             lr: optim.lr,
             train_loss: loss_sum / steps_per_epoch as f32,
             samples_per_s,
-            valid_loss,
+            valid,
         };
         if run.show_progress {
-            let valid: Vec<String> = report.valid_loss.iter().map(|(n, l)| format!("{n} {l:.4}")).collect();
+            let valid: Vec<String> = report
+                .valid
+                .iter()
+                .map(|v| format!("{} {:.4} (act {:.3} obj {:.3}, action acc {:.3})", v.split, v.loss, v.action_loss, v.object_loss, v.action_accuracy))
+                .collect();
             eprintln!(
-                "epoch {}: train loss {:.4}, {:.1} samples/s, valid loss: {}",
+                "epoch {}: train loss {:.4}, {:.1} samples/s, valid: {}",
                 report.epoch,
                 report.train_loss,
                 report.samples_per_s,
