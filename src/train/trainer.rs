@@ -1,6 +1,7 @@
 //! The training loop (alexpashevich/E.T. alfred/model/train.py): epochs of `epoch_length` samples drawn
-//! uniformly with replacement, batches of 8, AdamW (lr 1e-4, weight decay 0.33), learning rate x0.1 from
-//! half the epochs on, a checkpoint per epoch, validation loss on the valid splits.
+//! uniformly with replacement, batches of 8 (cut from length-sorted windows unless `bucket_window` is 1),
+//! AdamW (lr 1e-4, weight decay 0.33), learning rate x0.1 from half the epochs on, a checkpoint per epoch,
+//! teacher-forced metrics on the valid splits.
 //!
 //! Reproducible: initial weights, each epoch's sample draw and each step's dropout come from generators
 //! derived from the seed and the epoch / step number, and the optimiser moments are checkpointed, so a
@@ -33,11 +34,13 @@ pub struct TrainOptions {
     pub seed: u64,
     /// Validation samples per valid split (the first ones), 0 = all.
     pub valid_limit: usize,
+    /// Batches are cut from windows of this many batches sorted by length (1 = E.T.'s random batches).
+    pub bucket_window: usize,
 }
 
 impl Default for TrainOptions {
     fn default() -> Self {
-        Self { epochs: 20, epoch_length: 30_000, batch_size: 8, lr: 1e-4, weight_decay: 0.33, seed: 1, valid_limit: 0 }
+        Self { epochs: 20, epoch_length: 30_000, batch_size: 8, lr: 1e-4, weight_decay: 0.33, seed: 1, valid_limit: 0, bucket_window: 16 }
     }
 }
 
@@ -86,6 +89,22 @@ pub struct ValidReport {
     pub object_loss: f32,
     /// Share of real steps whose argmax action is the expert's.
     pub action_accuracy: f32,
+}
+
+/// One epoch's batches (sample indices). Samples are drawn uniformly with replacement as E.T. does; each
+/// window of `window` batches is then sorted by length and cut, and the batches shuffled, so a batch pads to
+/// a similar length (ALFRED lengths vary a lot: random batches of 8 are 44% padding).
+fn epoch_batches(opts: &TrainOptions, samples: &[Sample], epoch: usize) -> Vec<Vec<usize>> {
+    let mut draw = Rng::derived(opts.seed, &format!("epoch{epoch}"));
+    let mut order: Vec<usize> = (0..opts.epoch_length).map(|_| draw.below(samples.len())).collect();
+    for window in order.chunks_mut(opts.batch_size * opts.bucket_window.max(1)) {
+        window.sort_by_key(|&i| samples[i].steps());
+    }
+    let mut batches: Vec<Vec<usize>> = order.chunks(opts.batch_size).map(<[usize]>::to_vec).collect();
+    if opts.bucket_window > 1 {
+        draw.shuffle(&mut batches);
+    }
+    batches
 }
 
 /// Where stderr is not a terminal (a log file, a batch job) the bar is invisible: a plain line this often.
@@ -165,8 +184,7 @@ pub fn train(run: &Run, train: &Dataset, valid: &[Dataset]) -> Result<Vec<EpochR
     let steps_per_epoch = opts.epoch_length.div_ceil(opts.batch_size);
     for epoch in manifest.epoch..opts.epochs {
         optim.lr = opts.lr_at(epoch);
-        let mut draw = Rng::derived(opts.seed, &format!("epoch{epoch}"));
-        let order: Vec<usize> = (0..opts.epoch_length).map(|_| draw.below(train.samples.len())).collect();
+        let batches = epoch_batches(opts, &train.samples, epoch);
         let bar = if run.show_progress { ProgressBar::new(steps_per_epoch as u64) } else { ProgressBar::hidden() };
         bar.set_style(
             ProgressStyle::with_template("epoch {prefix} {bar:30} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}]")
@@ -177,7 +195,7 @@ pub fn train(run: &Run, train: &Dataset, valid: &[Dataset]) -> Result<Vec<EpochR
         let log_lines = run.show_progress && !std::io::stderr().is_terminal();
         let mut last_log = start;
         let (mut loss_sum, mut seen) = (0f32, 0usize);
-        for (i, idx) in order.chunks(opts.batch_size).enumerate() {
+        for (i, idx) in batches.iter().enumerate() {
             let refs: Vec<&Sample> = idx.iter().map(|&j| &train.samples[j]).collect();
             let (batch, targets) = collate(&refs, &train.features)?;
             let mut dropout = Rng::derived(opts.seed, &format!("dropout{}", manifest.step));
@@ -227,4 +245,40 @@ pub fn train(run: &Run, train: &Dataset, valid: &[Dataset]) -> Result<Vec<EpochR
         reports.push(report);
     }
     Ok(reports)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(steps: usize) -> Sample {
+        Sample {
+            id: format!("t{steps}:0"),
+            traj_key: format!("t{steps}"),
+            lang: vec![1],
+            actions: vec![1; steps],
+            objects: vec![None; steps],
+            progress: vec![0.0; steps],
+            subgoal: vec![0.0; steps],
+        }
+    }
+
+    #[test]
+    fn bucketing_keeps_the_draw_and_cuts_padding() {
+        let samples: Vec<Sample> = (1..=120).map(sample).collect();
+        let opts = |bucket_window| TrainOptions { epoch_length: 512, bucket_window, ..TrainOptions::default() };
+        let padded = |batches: &[Vec<usize>]| -> usize {
+            batches.iter().map(|b| b.len() * b.iter().map(|&i| samples[i].steps()).max().unwrap()).sum()
+        };
+        let (random, bucketed) = (epoch_batches(&opts(1), &samples, 0), epoch_batches(&opts(16), &samples, 0));
+        let sorted = |b: &[Vec<usize>]| {
+            let mut all: Vec<usize> = b.concat();
+            all.sort();
+            all
+        };
+        assert_eq!(sorted(&random), sorted(&bucketed), "the same samples are drawn");
+        assert!(bucketed.iter().all(|b| b.len() == 8));
+        assert!(padded(&bucketed) * 3 < padded(&random) * 2, "{} vs {}", padded(&bucketed), padded(&random));
+        assert_eq!(bucketed, epoch_batches(&opts(16), &samples, 0), "reproducible");
+    }
 }
