@@ -182,6 +182,7 @@ pub fn train(run: &Run, train: &Dataset, valid: &[Dataset]) -> Result<Vec<EpochR
 
     let mut reports = Vec::new();
     let steps_per_epoch = opts.epoch_length.div_ceil(opts.batch_size);
+    let log_lines = run.show_progress && !std::io::stderr().is_terminal();
     for epoch in manifest.epoch..opts.epochs {
         optim.lr = opts.lr_at(epoch);
         let batches = epoch_batches(opts, &train.samples, epoch);
@@ -192,7 +193,6 @@ pub fn train(run: &Run, train: &Dataset, valid: &[Dataset]) -> Result<Vec<EpochR
         );
         bar.set_prefix(format!("{}/{}", epoch + 1, opts.epochs));
         let start = Instant::now();
-        let log_lines = run.show_progress && !std::io::stderr().is_terminal();
         let mut last_log = start;
         let (mut loss_sum, mut seen) = (0f32, 0usize);
         for (i, idx) in batches.iter().enumerate() {
