@@ -101,15 +101,15 @@ pub fn run(b: &PolicyBench) -> Result<Vec<String>> {
             let t = b.train_steps;
             let key = format!("bench{i}");
             features.insert(&key, &random_features(&mut rng, t, cfg)?)?;
-            Ok(Sample {
-                id: key.clone(),
-                traj_key: key,
-                lang: lang.clone(),
-                actions: actions[..t].to_vec(),
-                objects: (0..t).map(|j| (j % 8 == 7).then_some(5)).collect(),
-                progress: (1..=t).map(|j| j as f32 / t as f32).collect(),
-                subgoal: vec![0.04; t],
-            })
+            Ok(Sample::expert(
+                key.clone(),
+                key,
+                lang.clone(),
+                actions[..t].to_vec(),
+                (0..t).map(|j| (j % 8 == 7).then_some(5)).collect(),
+                (1..=t).map(|j| j as f32 / t as f32).collect(),
+                vec![0.04; t],
+            ))
         })
         .collect::<Result<_>>()?;
     let refs: Vec<&Sample> = samples.iter().collect();

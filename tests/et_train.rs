@@ -32,15 +32,15 @@ fn synthetic(n: usize, seed: u64, cfg: &Config) -> Dataset {
             let f: Vec<f32> = (0..t * cfg.vis_cells * cfg.vis_channels).map(|_| rng.uniform()).collect();
             features.insert(&key, &Tensor::from_vec(f, (t, cfg.vis_cells, cfg.vis_channels), &Device::Cpu).unwrap()).unwrap();
             let objects = (0..t).map(|j| (j % 2 == 1).then(|| 1 + rng.below(81) as u32)).collect();
-            Sample {
-                id: format!("{key}:0"),
-                traj_key: key,
-                lang: (0..4 + rng.below(5)).map(|_| rng.below(cfg.word_vocab) as u32).collect(),
-                actions: (0..t).map(|_| 4 + rng.below(13) as u32).collect(),
+            Sample::expert(
+                format!("{key}:0"),
+                key,
+                (0..4 + rng.below(5)).map(|_| rng.below(cfg.word_vocab) as u32).collect(),
+                (0..t).map(|_| 4 + rng.below(13) as u32).collect(),
                 objects,
-                progress: (1..=t).map(|j| j as f32 / t as f32).collect(),
-                subgoal: (0..t).map(|j| (j / 2) as f32 / 25.0).collect(),
-            }
+                (1..=t).map(|j| j as f32 / t as f32).collect(),
+                (0..t).map(|j| (j / 2) as f32 / 25.0).collect(),
+            )
         })
         .collect();
     Dataset { name: "synthetic".into(), samples, features }

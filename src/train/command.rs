@@ -16,6 +16,7 @@ use crate::policy::et::Config;
 use crate::sim::{Backend, PySim, SimConfig};
 use crate::train::checkpoint;
 use crate::train::data::{self, traj_key, FeatureStore, Sample};
+use crate::train::failed_moves;
 use crate::train::frames::{cache_features, replay, replay_settings};
 use crate::train::tokenize::WordVocab;
 use crate::train::trainer::{self, Dataset, Run, TrainOptions};
@@ -246,6 +247,11 @@ pub struct TrainArgs {
     /// B x T as E.T.'s do, so they read higher with less padding.
     #[arg(long, default_value_t = 16)]
     pub bucket_window: usize,
+    /// Chance of a failed MoveAhead (the frame repeats, the move is not a target) before each expert
+    /// step that faces an unreachable cell: shows the policy what bumping into something looks like.
+    /// 0 = E.T.'s expert steps only.
+    #[arg(long, default_value_t = 0.0)]
+    pub failed_moves: f32,
     /// Use at most N training episodes (spread over the split).
     #[arg(long)]
     pub limit: Option<usize>,
@@ -286,7 +292,13 @@ pub fn train(a: &TrainArgs) -> Result<()> {
     let mut model = Config::preset(&a.preset, words.len()).with_context(|| format!("unknown preset {:?} (cpu, et-base)", a.preset))?;
     (model.vis_cells, model.vis_channels) = (bb_cfg.cells(), bb_cfg.feature_channels());
     let features = a.vision.join("features");
-    let train_set = dataset(&a.split, &train_eps, &words, &features.join(&a.split), a.cached_only)?;
+    let mut train_set = dataset(&a.split, &train_eps, &words, &features.join(&a.split), a.cached_only)?;
+    if a.failed_moves > 0.0 {
+        let mut env = start_env()?;
+        let found = failed_moves::mark_blocked(env.sim(), &train_eps, &mut train_set.samples)
+            .context("reading the floor plans' reachable grids for --failed-moves")?;
+        eprintln!("train: {found} expert frames face an unreachable cell (failed moves at rate {})", a.failed_moves);
+    }
     let mut valid = Vec::new();
     for split in a.valid.iter().filter(|s| !s.is_empty()) {
         let limit = (a.valid_limit > 0 && !a.cached_only).then_some(a.valid_limit);
@@ -310,6 +322,7 @@ pub fn train(a: &TrainArgs) -> Result<()> {
             seed: a.seed,
             valid_limit: a.valid_limit,
             bucket_window: a.bucket_window,
+            failed_moves: a.failed_moves,
         },
         words: &words,
         backbone: (&bb_cfg, &bb_vm),

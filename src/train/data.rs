@@ -56,9 +56,22 @@ pub struct Sample {
     pub objects: Vec<Option<u32>>,
     pub progress: Vec<f32>,
     pub subgoal: Vec<f32>,
+    /// Feature row (trajectory frame) shown at each step: 0..T unless failed moves were injected.
+    pub frames: Vec<u32>,
+    /// Whether each step's targets are trained (an injected failed move is an input only).
+    pub supervised: Vec<bool>,
+    /// Per trajectory frame: MoveAhead from there is blocked (see [`crate::train::failed_moves`]);
+    /// empty where unknown.
+    pub blocked: Vec<bool>,
 }
 
 impl Sample {
+    /// Expert steps as recorded: frame t at step t, every step supervised, blocking unknown.
+    pub fn expert(id: String, traj_key: String, lang: Vec<u32>, actions: Vec<u32>, objects: Vec<Option<u32>>, progress: Vec<f32>, subgoal: Vec<f32>) -> Self {
+        let n = actions.len();
+        Self { id, traj_key, lang, actions, objects, progress, subgoal, frames: (0..n as u32).collect(), supervised: vec![true; n], blocked: vec![] }
+    }
+
     pub fn steps(&self) -> usize {
         self.actions.len()
     }
@@ -102,7 +115,7 @@ pub fn sample(episode: &Episode, words: &WordVocab) -> Result<Sample, DataError>
     objects.push(None);
     subgoal.push(last_high as f32 / MAX_SUBGOALS);
     let progress = (1..=n).map(|i| i as f32 / n as f32).collect();
-    Ok(Sample { traj_key: traj_key(episode), id, lang: words.encode(episode), actions, objects, progress, subgoal })
+    Ok(Sample::expert(id, traj_key(episode), words.encode(episode), actions, objects, progress, subgoal))
 }
 
 /// Frame features per trajectory, `(T, cells, channels)`, kept as f16 in memory (half the size).
@@ -199,7 +212,9 @@ pub fn collate(samples: &[&Sample], features: &FeatureStore) -> Result<(Batch, T
         actions[row..row + t].copy_from_slice(&s.actions);
         progress[row..row + t].copy_from_slice(&s.progress);
         subgoal[row..row + t].copy_from_slice(&s.subgoal);
-        mask[row..row + t].iter_mut().for_each(|m| *m = 1.0);
+        for (m, &on) in mask[row..row + t].iter_mut().zip(&s.supervised) {
+            *m = on as u32 as f32;
+        }
         for (j, o) in s.objects.iter().enumerate() {
             if let Some(c) = o {
                 object_pos.push((row + j) as u32);
@@ -211,11 +226,12 @@ pub fn collate(samples: &[&Sample], features: &FeatureStore) -> Result<(Batch, T
             key: s.traj_key.clone(),
             dir: PathBuf::from("(memory)"),
         })?;
-        let got = f.dim(0).unwrap_or(0);
-        if got != t {
-            return Err(DataError::FrameCount { episode: s.id.clone(), got, want: t });
+        let (got, want) = (f.dim(0).unwrap_or(0), s.frames.last().map_or(0, |&r| r as usize + 1));
+        if got != want {
+            return Err(DataError::FrameCount { episode: s.id.clone(), got, want });
         }
-        let f = f.to_dtype(DType::F32).and_then(|f| f.pad_with_zeros(0, 0, t_max - t));
+        let rows = Tensor::new(s.frames.as_slice(), dev);
+        let f = rows.and_then(|r| f.index_select(&r, 0)?.to_dtype(DType::F32)?.pad_with_zeros(0, 0, t_max - t));
         frames.push(f.map_err(|e| tensor_err(Path::new(&s.id), e))?);
     }
     let build = || -> candle_core::Result<(Batch, Targets)> {

@@ -19,6 +19,7 @@ use crate::nn::{init_seeded, named_vars, var_builder, AdamW, Mode, Rng};
 use crate::policy::et::{Config, EpisodicTransformer};
 use crate::train::checkpoint::{self, CheckpointError, Manifest};
 use crate::train::data::{collate, DataError, FeatureStore, Sample};
+use crate::train::failed_moves;
 use crate::train::loss::{action_hits, losses};
 use crate::train::tokenize::WordVocab;
 use crate::vision::BackboneConfig;
@@ -36,11 +37,13 @@ pub struct TrainOptions {
     pub valid_limit: usize,
     /// Batches are cut from windows of this many batches sorted by length (1 = E.T.'s random batches).
     pub bucket_window: usize,
+    /// Chance of a failed MoveAhead before each blocked expert step (0 = E.T.'s expert steps only).
+    pub failed_moves: f32,
 }
 
 impl Default for TrainOptions {
     fn default() -> Self {
-        Self { epochs: 20, epoch_length: 30_000, batch_size: 8, lr: 1e-4, weight_decay: 0.33, seed: 1, valid_limit: 0, bucket_window: 16 }
+        Self { epochs: 20, epoch_length: 30_000, batch_size: 8, lr: 1e-4, weight_decay: 0.33, seed: 1, valid_limit: 0, bucket_window: 16, failed_moves: 0.0 }
     }
 }
 
@@ -196,7 +199,14 @@ pub fn train(run: &Run, train: &Dataset, valid: &[Dataset]) -> Result<Vec<EpochR
         let mut last_log = start;
         let (mut loss_sum, mut seen) = (0f32, 0usize);
         for (i, idx) in batches.iter().enumerate() {
-            let refs: Vec<&Sample> = idx.iter().map(|&j| &train.samples[j]).collect();
+            let mut inject = Rng::derived(opts.seed, &format!("failed_moves{}", manifest.step));
+            let drawn: Vec<Sample>;
+            let refs: Vec<&Sample> = if opts.failed_moves > 0.0 {
+                drawn = idx.iter().map(|&j| failed_moves::inject(&train.samples[j], opts.failed_moves, &mut inject)).collect();
+                drawn.iter().collect()
+            } else {
+                idx.iter().map(|&j| &train.samples[j]).collect()
+            };
             let (batch, targets) = collate(&refs, &train.features)?;
             let mut dropout = Rng::derived(opts.seed, &format!("dropout{}", manifest.step));
             let out = model.forward(&batch, &mut Mode::Train(&mut dropout))?;
@@ -252,15 +262,15 @@ mod tests {
     use super::*;
 
     fn sample(steps: usize) -> Sample {
-        Sample {
-            id: format!("t{steps}:0"),
-            traj_key: format!("t{steps}"),
-            lang: vec![1],
-            actions: vec![1; steps],
-            objects: vec![None; steps],
-            progress: vec![0.0; steps],
-            subgoal: vec![0.0; steps],
-        }
+        Sample::expert(
+            format!("t{steps}:0"),
+            format!("t{steps}"),
+            vec![1],
+            vec![1; steps],
+            vec![None; steps],
+            vec![0.0; steps],
+            vec![0.0; steps],
+        )
     }
 
     #[test]
