@@ -286,6 +286,9 @@ fn dataset(name: &str, episodes: &[Episode], words: &WordVocab, features_dir: &P
 }
 
 pub fn train(a: &TrainArgs) -> Result<()> {
+    if !(0.0..=1.0).contains(&a.failed_moves) {
+        bail!("--failed-moves is a chance, between 0 and 1: got {}", a.failed_moves);
+    }
     let (bb_cfg, bb_vm, _) = load_backbone(&a.vision)?;
     let train_eps = a.data.episodes(&a.split, a.limit)?;
     let words = WordVocab::build(&train_eps);
