@@ -213,7 +213,7 @@ pub fn collate(samples: &[&Sample], features: &FeatureStore) -> Result<(Batch, T
         progress[row..row + t].copy_from_slice(&s.progress);
         subgoal[row..row + t].copy_from_slice(&s.subgoal);
         for (m, &on) in mask[row..row + t].iter_mut().zip(&s.supervised) {
-            *m = on as u32 as f32;
+            *m = if on { 1.0 } else { 0.0 };
         }
         for (j, o) in s.objects.iter().enumerate() {
             if let Some(c) = o {

@@ -58,23 +58,24 @@ pub fn mark_blocked<S: Simulator>(sim: &mut S, episodes: &[Episode], samples: &m
 
 /// A copy of `sample` with a failed MoveAhead before each blocked step, each with probability `rate`.
 pub fn inject(sample: &Sample, rate: f32, rng: &mut Rng) -> Sample {
-    let mut out = Sample { actions: vec![], objects: vec![], progress: vec![], subgoal: vec![], frames: vec![], supervised: vec![], ..sample.clone() };
+    // (source step, injected) per output step; an injected move shows the frame of the step it precedes.
+    let steps: Vec<(usize, bool)> = (0..sample.steps())
+        .flat_map(|t| {
+            let fail = sample.blocked.get(t).copied().unwrap_or(false) && rng.uniform() < rate;
+            fail.then_some((t, true)).into_iter().chain([(t, false)])
+        })
+        .collect();
     let move_ahead = Action::MoveAhead.vocab_index() as u32;
-    for t in 0..sample.steps() {
-        if sample.blocked.get(t).copied().unwrap_or(false) && rng.uniform() < rate {
-            out.actions.push(move_ahead);
-            out.objects.push(None);
-            out.progress.push(sample.progress[t]);
-            out.subgoal.push(sample.subgoal[t]);
-            out.frames.push(sample.frames[t]);
-            out.supervised.push(false);
-        }
-        out.actions.push(sample.actions[t]);
-        out.objects.push(sample.objects[t]);
-        out.progress.push(sample.progress[t]);
-        out.subgoal.push(sample.subgoal[t]);
-        out.frames.push(sample.frames[t]);
-        out.supervised.push(sample.supervised[t]);
+    Sample {
+        id: sample.id.clone(),
+        traj_key: sample.traj_key.clone(),
+        lang: sample.lang.clone(),
+        actions: steps.iter().map(|&(t, inj)| if inj { move_ahead } else { sample.actions[t] }).collect(),
+        objects: steps.iter().map(|&(t, inj)| if inj { None } else { sample.objects[t] }).collect(),
+        progress: steps.iter().map(|&(t, _)| sample.progress[t]).collect(),
+        subgoal: steps.iter().map(|&(t, _)| sample.subgoal[t]).collect(),
+        frames: steps.iter().map(|&(t, _)| sample.frames[t]).collect(),
+        supervised: steps.iter().map(|&(t, inj)| !inj && sample.supervised[t]).collect(),
+        blocked: sample.blocked.clone(),
     }
-    out
 }

@@ -199,9 +199,9 @@ pub fn train(run: &Run, train: &Dataset, valid: &[Dataset]) -> Result<Vec<EpochR
         let mut last_log = start;
         let (mut loss_sum, mut seen) = (0f32, 0usize);
         for (i, idx) in batches.iter().enumerate() {
-            let mut inject = Rng::derived(opts.seed, &format!("failed_moves{}", manifest.step));
             let drawn: Vec<Sample>;
             let refs: Vec<&Sample> = if opts.failed_moves > 0.0 {
+                let mut inject = Rng::derived(opts.seed, &format!("failed_moves{}", manifest.step));
                 drawn = idx.iter().map(|&j| failed_moves::inject(&train.samples[j], opts.failed_moves, &mut inject)).collect();
                 drawn.iter().collect()
             } else {
