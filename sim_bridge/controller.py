@@ -419,4 +419,5 @@ class Controller:
             g = C.GRID_SIZE
             return Room(x0=(min(xs) - 0.5) * g, x1=(max(xs) + 0.5) * g, z0=(min(zs) - 0.5) * g, z1=(max(zs) + 0.5) * g)
         cells = np.array(sorted(scene.reachable), np.float64) * C.GRID_SIZE
-        return Room.from_cells(cells, boxes=static_boxes)
+        rest = [(p["position"]["x"], p["position"]["z"]) for p in scene.poses]  # no wall swallows an object
+        return Room.from_cells(cells, boxes=static_boxes, keep=rest, floor_y=scene.agent_y - C.DEFAULT_AGENT_Y)

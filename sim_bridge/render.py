@@ -1,6 +1,6 @@
 """Numpy software renderer for the stub simulator: RGB, instance ids and depth from one z-buffer.
 
-The world is a room (floor, walls, ceiling, optional solid wall blocks) plus oriented boxes. Every box
+The world is a room (floor, walls, ceiling, optional solid wall blocks and plinths) plus oriented boxes. Every box
 carries a THOR class; the class picks a primitive inscribed in the box (box, ellipsoid, upright cylinder,
 lying rod, or a few sub-boxes for furniture), two colours and a surface pattern (STYLES), so the 82 E.T.
 classes differ in shape, colour and texture. Per-instance seeds jitter colour and pattern phase; the
@@ -205,7 +205,9 @@ def style_of(name: str) -> tuple:
 class Room:
     """The room shell: floor at `floor_y`, ceiling at floor_y + height, walls on the rectangle
     [x0, x1] x [z0, z1], plus `blocks` (M, 4) rows of x0, z0, x1, z1: solid floor-to-ceiling wall columns
-    inside the rectangle (the missing parts of an L-shaped room)."""
+    inside the rectangle (the missing parts of an L-shaped room, the edge of the walkable floor), and
+    `plinths` (P, 5) rows of x0, z0, x1, z1, top y: solid bodies from the floor up to top (what stands
+    under a countertop's slab)."""
 
     x0: float
     x1: float
@@ -214,59 +216,75 @@ class Room:
     height: float = 2.6
     floor_y: float = 0.0
     blocks: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.float32))
+    plinths: np.ndarray = field(default_factory=lambda: np.zeros((0, 5), np.float32))
 
     @classmethod
-    def from_cells(cls, cells, boxes=None, margin: float = 0.5, height: float = 2.6,
-                   outside: float = 1.0, cell: float = 0.25) -> "Room":
+    def from_cells(cls, cells, boxes=None, keep=None, margin: float = 0.5, height: float = 2.6,
+                   clearance: float = 0.25, floor_y: float = 0.0, cell: float = 0.25) -> "Room":
         """Room around the reachable agent positions `cells` ((K, 2) x, z on the 0.25 m grid): the bounding
-        rectangle grown by `margin` and by the footprints of `boxes` (RenderView layout); cells of that
-        rectangle farther than `outside` metres from every reachable cell and under no box become wall."""
+        rectangle grown by `margin` and by the footprints of `boxes` (RenderView layout). What blocks the
+        agent must show in its frames, so every cell of that rectangle farther than `clearance` metres from
+        the reachable cells and from the points `keep` ((J, 2) x, z: where objects rest) becomes wall,
+        unless a box stands on it or next to it; under a box that floats (a countertop's 3 cm slab) a
+        plinth fills the space down to the floor."""
         cells = np.asarray(cells, np.float64).reshape(-1, 2)
         lo, hi = cells.min(0) - margin, cells.max(0) + margin
-        feet = np.zeros((0, 4))
+        feet, bottoms = np.zeros((0, 4)), np.zeros(0)
         if boxes is not None and len(boxes):
             b = np.asarray(boxes, np.float64)
             yaw = np.radians(b[:, 6])
             ex = np.abs(np.cos(yaw)) * b[:, 3] / 2 + np.abs(np.sin(yaw)) * b[:, 5] / 2
             ez = np.abs(np.sin(yaw)) * b[:, 3] / 2 + np.abs(np.cos(yaw)) * b[:, 5] / 2
             feet = np.stack([b[:, 0] - ex, b[:, 2] - ez, b[:, 0] + ex, b[:, 2] + ez], 1)
+            bottoms = b[:, 1] - b[:, 4] / 2
             lo = np.minimum(lo, feet[:, :2].min(0))
             hi = np.maximum(hi, feet[:, 2:].max(0))
         nx, nz = (int(math.ceil((hi[i] - lo[i]) / cell - 1e-6)) for i in range(2))
         xs = lo[0] + (np.arange(nx) + 0.5) * cell
         zs = lo[1] + (np.arange(nz) + 0.5) * cell
         gx, gz = np.meshgrid(xs, zs, indexing="ij")
-        near = np.zeros((nx, nz), bool)
-        for cx, cz in cells:  # grid sizes are small (< 50 x 50), a loop over cells is cheap
-            near |= (np.abs(gx - cx) <= outside) & (np.abs(gz - cz) <= outside)
-        for fx0, fz0, fx1, fz1 in feet:
-            near |= (gx >= fx0 - cell) & (gx <= fx1 + cell) & (gz >= fz0 - cell) & (gz <= fz1 + cell)
-        blocks = []  # merge wall cells into runs along z, then equal runs across x
-        runs: dict[tuple[int, int], int] = {}
-        for i in range(nx + 1):
-            row = []
-            if i < nx:
+        clear = np.zeros((nx, nz), bool)
+        points = cells if keep is None else np.vstack([cells, np.asarray(keep, np.float64).reshape(-1, 2)])
+        for cx, cz in points:  # grid sizes are small (< 50 x 50), a loop over points is cheap
+            clear |= (np.abs(gx - cx) <= clearance) & (np.abs(gz - cz) <= clearance)
+        furnished = np.zeros((nx, nz), bool)
+        bottom = np.full((nx, nz), np.inf)  # lowest box bottom over each cell
+        for (fx0, fz0, fx1, fz1), y in zip(feet, bottoms):
+            furnished |= (gx >= fx0 - cell) & (gx <= fx1 + cell) & (gz >= fz0 - cell) & (gz <= fz1 + cell)
+            under = (gx >= fx0) & (gx <= fx1) & (gz >= fz0) & (gz <= fz1)
+            bottom[under] = np.minimum(bottom[under], y)
+        walls = ~clear & ~furnished
+        # a plinth where the lowest box floats at worktop height (not a wall cabinet's); its top in cm
+        lift = bottom - floor_y
+        tops = np.where(~clear & (lift > 0.2) & (lift < 1.1), np.round(bottom * 100), 0)
+
+        def merged(label):
+            """Rectangles of equal nonzero label: runs along z, then equal runs across x."""
+            out, runs = [], {}
+            for i in range(nx + 1):
+                new = {}
                 j = 0
-                while j < nz:
-                    if not near[i, j]:
-                        k = j
-                        while k < nz and not near[i, k]:
-                            k += 1
-                        row.append((j, k))
-                        j = k
-                    j += 1
-            new = {}
-            for run in row:
-                new[run] = runs.pop(run, i)
-            for (j, k), start in runs.items():
-                blocks.append((lo[0] + start * cell, lo[1] + j * cell, lo[0] + i * cell, lo[1] + k * cell))
-            runs = new
-        return cls(float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]), height, 0.0,
-                   np.asarray(blocks, np.float32).reshape(-1, 4))
+                while i < nx and j < nz:
+                    k = j
+                    while k < nz and label[i, k] == label[i, j]:
+                        k += 1
+                    if label[i, j]:
+                        new[(j, k, label[i, j])] = runs.pop((j, k, label[i, j]), i)
+                    j = k
+                for (j, k, v), start in runs.items():
+                    out.append((lo[0] + start * cell, lo[1] + j * cell, lo[0] + i * cell, lo[1] + k * cell, v))
+                runs = new
+            return out
+
+        blocks = [r[:4] for r in merged(walls.astype(int))]
+        plinths = [(*r[:4], r[4] / 100) for r in merged(tops.astype(int))]
+        return cls(float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]), height, floor_y,
+                   np.asarray(blocks, np.float32).reshape(-1, 4), np.asarray(plinths, np.float32).reshape(-1, 5))
 
     def key(self) -> bytes:
         return np.asarray([self.x0, self.x1, self.z0, self.z1, self.height, self.floor_y],
-                          np.float32).tobytes() + np.asarray(self.blocks, np.float32).tobytes()
+                          np.float32).tobytes() + np.asarray(self.blocks, np.float32).tobytes() + b"|" + \
+            np.asarray(self.plinths, np.float32).tobytes()
 
 
 @dataclass
@@ -669,23 +687,28 @@ class Renderer:
         return _Visible(prims, None, keep, np.stack([r0[keep], r1[keep], c0[keep], c1[keep]], 1), near[keep])
 
     def _wall_prims(self, view) -> list:
-        """The room's wall blocks as primitives (cached per room and palette)."""
+        """The room's wall blocks and plinths as primitives (cached per room and palette)."""
         key = (view.room.key(), int(view.palette_seed))
         prims = self._walls.get(key)
         if prims is None:
             if len(self._walls) > 64:
                 self._walls.clear()
-            blocks = np.asarray(view.room.blocks, np.float64).tolist()
-            prims = self._walls[key] = [self._wall_prim(view, blk) for blk in blocks]
+            wall = self._palette(view.palette_seed)[0]
+            y0 = float(view.room.floor_y)
+            top = y0 + float(view.room.height)
+            blocks = [(*blk, top, wall) for blk in np.asarray(view.room.blocks, np.float64).tolist()]
+            blocks += [(*blk, wall * 0.45) for blk in np.asarray(view.room.plinths, np.float64).tolist()]
+            prims = self._walls[key] = [self._block_prim(y0, *blk) for blk in blocks]
         return prims
 
-    def _wall_prim(self, view, blk):
-        """A wall block (x0, z0, x1, z1 as Python floats, so it is drawn in float32 like the boxes)."""
-        wall = self._palette(view.palette_seed)[0]
-        y0, height = float(view.room.floor_y), float(view.room.height)
-        c = ((blk[0] + blk[2]) / 2, y0 + height / 2, (blk[1] + blk[3]) / 2)
-        h = ((blk[2] - blk[0]) / 2, height / 2, (blk[3] - blk[1]) / 2)
-        return _Prim(-1, BOX, c, h, 0.0, _shade_table([wall, wall * 0.6]), TOP, 0.1 / max(height, 0.1) - 1.0, 0.0)
+    @staticmethod
+    def _block_prim(y0, x0, z0, x1, z1, y1, colour):
+        """A solid block from the floor y0 up to y1 (Python floats, so it is drawn in float32 like the boxes),
+        with a skirting band at its foot."""
+        height = y1 - y0
+        c = ((x0 + x1) / 2, y0 + height / 2, (z0 + z1) / 2)
+        h = ((x1 - x0) / 2, height / 2, (z1 - z0) / 2)
+        return _Prim(-1, BOX, c, h, 0.0, _shade_table([colour, colour * 0.6]), TOP, 0.1 / max(height, 0.1) - 1.0, 0.0)
 
     def _palette(self, seed: int):
         """Per-scene finishes: (wall colour, floor colour, floor kind, packed room colour table)."""

@@ -241,15 +241,31 @@ def test_camera_next_to_big_box(renderer):
     assert (f.instance == 0).sum() > 20000 and (f.instance == 1).sum() == 0
 
 
+def inside(rects, x, z):
+    return any(r[0] <= x <= r[2] and r[1] <= z <= r[3] for r in rects)
+
+
 def test_room_from_cells_l_shape():
     cells = [(x * 0.25, z * 0.25) for x in range(12) for z in range(12) if not (x > 6 and z > 6)]
     room = Room.from_cells(cells, margin=0.5)
     assert room.x0 == pytest.approx(-0.5) and room.x1 == pytest.approx(2.75 + 0.5)
-    assert len(room.blocks) >= 1
-    bx0, bz0, bx1, bz1 = room.blocks.min(0)[0], room.blocks.min(0)[1], room.blocks.max(0)[2], room.blocks.max(0)[3]
-    assert bx0 > 1.5 + 0.9 and bz0 > 1.5 + 0.9 and bx1 <= room.x1 + 1e-6 and bz1 <= room.z1 + 1e-6
-    full = Room.from_cells([(x * 0.25, z * 0.25) for x in range(12) for z in range(12)])
+    # the missing corner is wall from one step beyond the last reachable cells (x = 1.5, z = 1.5)
+    assert inside(room.blocks, 1.8, 1.8) and inside(room.blocks, 3.0, 3.0)
+    assert not inside(room.blocks, 1.7, 2.5) and not inside(room.blocks, 2.5, 1.7)
+    assert room.blocks[:, 2].max() <= room.x1 + 1e-6 and room.blocks[:, 3].max() <= room.z1 + 1e-6
+    full = Room.from_cells([(x * 0.25, z * 0.25) for x in range(12) for z in range(12)], margin=0.25)
     assert len(full.blocks) == 0
+
+
+def test_room_from_cells_keeps_objects_and_fills_under_floating_boxes():
+    cells = [(x * 0.25, z * 0.25) for x in range(8) for z in range(4)]
+    # a 3 cm countertop slab at 0.9 m beyond the far edge, a table reaching the floor beside it
+    boxes = np.array([[0.5, 0.885, 1.75, 1.0, 0.03, 0.5, 0.0, 0], [1.5, 0.4, 1.75, 0.5, 0.8, 0.5, 0.0, 0]])
+    room = Room.from_cells(cells, boxes=boxes, keep=[(-0.75, 0.25)], margin=1.0)
+    assert inside(room.plinths, 0.5, 1.75) and room.plinths[:, 4].max() == pytest.approx(0.87)
+    assert not inside(room.plinths, 1.5, 1.75) and not inside(room.blocks, 1.5, 1.75)
+    assert not inside(room.blocks, -0.75, 0.25)  # an object rests there
+    assert inside(room.blocks, 0.75, -0.6) and not inside(room.blocks, 0.75, -0.2)
 
 
 def test_in_view():
