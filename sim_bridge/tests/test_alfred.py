@@ -81,3 +81,27 @@ def test_alfred_floor_plans_load_with_receptacles(alfred_root):
         m = c.reset(f"FloorPlan{n}").metadata
         assert any(o["receptacle"] for o in m["objects"]), n
         assert c.step(action="GetReachablePositions").metadata["actionReturn"]
+
+
+def test_a_blocked_move_faces_something_in_view(alfred_ctl):
+    """At the edge of the walkable floor, looking down 30 degrees as ALFRED's agents do, something stands
+    within 0.6 m in the centre of the frame (walls, plinths, furniture) at most edges; with the walls 1 m
+    out and nothing under the worktops the stub showed that at 30% of them."""
+    near, edges = 0, 0
+    for n in (1, 201, 301, 401):
+        alfred_ctl.reset(f"FloorPlan{n}")
+        cells = alfred_ctl.step(action="GetReachablePositions").metadata["actionReturn"]
+        reach = {(round(p["x"] / C.GRID_SIZE), round(p["z"] / C.GRID_SIZE)) for p in cells}
+        for ix, iz in sorted(reach):
+            for rot, (dx, dz) in ((0, (0, 1)), (90, (1, 0)), (180, (0, -1)), (270, (-1, 0))):
+                if (ix + dx, iz + dz) in reach:
+                    continue
+                ev = alfred_ctl.step(action="TeleportFull", x=ix * C.GRID_SIZE, y=C.DEFAULT_AGENT_Y,
+                                     z=iz * C.GRID_SIZE, rotation=rot, horizon=30)
+                assert ev.metadata["lastActionSuccess"], (n, ix, iz, ev.metadata["errorMessage"])
+                assert not alfred_ctl.step(action="MoveAhead").metadata["lastActionSuccess"], (n, ix, iz, rot)
+                d = ev.depth_frame
+                h, w = d.shape
+                near += (d[h // 4:, w // 4: 3 * w // 4] < 0.6).mean() > 0.2
+                edges += 1
+    assert edges > 300 and near / edges > 0.45, f"{near} of {edges} edges show something near"
