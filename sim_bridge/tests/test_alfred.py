@@ -85,8 +85,8 @@ def test_alfred_floor_plans_load_with_receptacles(alfred_root):
 
 def test_a_blocked_move_faces_something_in_view(alfred_ctl):
     """At the edge of the walkable floor, looking down 30 degrees as ALFRED's agents do, something stands
-    within 0.6 m in the centre of the frame (walls, plinths, furniture) at most edges; with the walls 1 m
-    out and nothing under the worktops the stub showed that at 30% of them."""
+    within 0.6 m in the centre of the frame (walls, plinths, furniture) at half the edges (210 of 400); with
+    the walls 1 m out and nothing under the worktops the stub showed that at 104 of them."""
     near, edges = 0, 0
     for n in (1, 201, 301, 401):
         alfred_ctl.reset(f"FloorPlan{n}")
