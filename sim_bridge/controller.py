@@ -24,7 +24,7 @@ import zlib
 import numpy as np
 
 from . import constants as C
-from .render import paint
+from .render import paint, rectangles
 from .scene import Scene, load_scene
 from .world import World
 
@@ -32,6 +32,26 @@ DEFAULT_QUALITY = "Ultra"
 QUALITY_SETTINGS = {"DONOTUSE": 0, "High": 5, "High WebGL": 8, "Low": 2, "Medium": 3, "MediumCloseFitShadows": 4,
                     "Ultra": 7, "Very High": 6, "Very Low": 1}
 NORMALIZED_DEPTH_RANGE = 10.0  # metres mapped to 1.0 by DepthFormat.Normalized
+
+
+def _off_the_floor(lo, hi, reachable) -> list:
+    """A fixture's box as drawn, (lo, hi) parts. An ALFRED counter's box bounds everything that stood on
+    it, so an L-shaped worktop's box spans the floor between its arms; the agent walks there, and its
+    frames must show floor, not worktop. A box over the centre of a reachable cell is drawn less the grid
+    squares of all the reachable cells it touches; any other box is drawn whole."""
+    g, eps = C.GRID_SIZE, 1e-6
+    i0, j0 = (int(math.floor(lo[a] / g - 0.5 + eps)) + 1 for a in (0, 2))
+    i1, j1 = (int(math.ceil(hi[a] / g + 0.5 - eps)) - 1 for a in (0, 2))
+    cells = [(i, j) for i in range(i0, i1 + 1) for j in range(j0, j1 + 1)]
+    if not any(c in reachable and lo[0] <= c[0] * g <= hi[0] and lo[2] <= c[1] * g <= hi[2] for c in cells):
+        return [(lo, hi)]
+    free = np.array([c not in reachable for c in cells], int).reshape(i1 - i0 + 1, j1 - j0 + 1)
+    parts = []
+    for x0, z0, x1, z1, _ in rectangles(free, ((i0 - 0.5) * g, (j0 - 0.5) * g), g):
+        plo, phi = lo.copy(), hi.copy()
+        plo[0], plo[2], phi[0], phi[2] = max(lo[0], x0), max(lo[2], z0), min(hi[0], x1), min(hi[2], z1)
+        parts.append((plo, phi))
+    return parts
 
 
 class DepthFormat:
@@ -136,8 +156,11 @@ class Event:
         if self._masks is None:
             f = self._render()
             inst, ids = f["instance"], f["ids"]
-            present = np.unique(inst)
-            self._masks = {ids[k]: inst == k for k in present if k >= 0}
+            self._masks = {}
+            for k in np.unique(inst):  # a fixture drawn in parts has one id on several rows
+                if k >= 0:
+                    m = inst == k
+                    self._masks[ids[k]] = self._masks[ids[k]] | m if ids[k] in self._masks else m
         return self._masks
 
     @property
@@ -360,16 +383,16 @@ class Controller:
         world = self._world
         if self._renderer is None:
             self._renderer = Renderer(w, h, fov=C.FIELD_OF_VIEW)
-        (boxes, ids, seeds, colors), where = self._boxes_for(s.templates)
+        (boxes, ids, seeds, colors), where, static_rows = self._boxes_for(s.templates)
         if s.hand is not None:  # what is held is drawn in the hand
             boxes = boxes.copy()
             rows = [where[k] for k in s.held_rows if k in where]
             root = s.positions[s.held_index]
             boxes[rows, :3] += (np.asarray(s.hand) - root).astype(np.float32)
         if self._room is None or self._room[0] is not world.scene:
-            self._room = (world.scene, self._make_room(Room, world.scene, boxes[:world.static_count]))
+            self._room = (world.scene, self._make_room(Room, world.scene, boxes[:static_rows]))
         ax, ay, az, rot, hor = s.agent
-        view = RenderView(boxes=boxes, seeds=seeds, static_count=world.static_count, room=self._room[1],
+        view = RenderView(boxes=boxes, seeds=seeds, static_count=static_rows, room=self._room[1],
                           palette_seed=world.scene.palette_seed, camera=(ax, ay + C.EYE_HEIGHT, az, rot, hor))
         fr = self._renderer.render(view)
         depth = fr.depth
@@ -381,10 +404,11 @@ class Controller:
                 "colors": colors}
 
     def _box_table(self, templates):
-        """RenderView rows (statics first, sliced-away objects left out), ids, seeds, instance colours, and
-        the row of each template; built once per world version."""
+        """RenderView rows (statics first, sliced-away objects left out; a fixture may take several rows,
+        see _off_the_floor), ids, seeds, instance colours, the first row of each template and the number
+        of static rows; built once per world version."""
         w = self._world
-        rows, ids, where = [], [], {}
+        rows, ids, where, static_rows = [], [], {}, 0
         for k, t in enumerate(templates):
             if t["isSliced"]:
                 continue
@@ -400,16 +424,21 @@ class Controller:
                         lo[axis] = hi[axis] - depth
                     else:
                         hi[axis] = lo[axis] + depth
-                c, size = (lo + hi) / 2, hi - lo
-                rows.append([c[0], c[1], c[2], size[0], size[1], size[2], 0.0, C.TYPE_INDEX[o.type]])
-            else:
-                p = t["position"]
-                rows.append([p["x"], p["y"], p["z"], *o.size, t["rotation"]["y"], C.TYPE_INDEX[o.type]])
+                parts = _off_the_floor(lo, hi, w.scene.reachable)
+                where[k] = len(ids)
+                for lo, hi in parts:
+                    c, size = (lo + hi) / 2, hi - lo
+                    rows.append([c[0], c[1], c[2], size[0], size[1], size[2], 0.0, C.TYPE_INDEX[o.type]])
+                    ids.append(t["objectId"])
+                static_rows = len(rows)
+                continue
+            p = t["position"]
+            rows.append([p["x"], p["y"], p["z"], *o.size, t["rotation"]["y"], C.TYPE_INDEX[o.type]])
             where[k] = len(ids)
             ids.append(t["objectId"])
         seeds = np.array([zlib.crc32(i.encode()) & 0xFFFF for i in ids], np.int64)
         colors = np.array([instance_color(i) for i in ids] + [(0, 0, 0)], np.uint8)  # row -1: nothing
-        return (np.array(rows, np.float32).reshape(-1, 8), ids, seeds, colors), where
+        return (np.array(rows, np.float32).reshape(-1, 8), ids, seeds, colors), where, static_rows
 
     @staticmethod
     def _make_room(Room, scene, static_boxes):

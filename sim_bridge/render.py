@@ -201,6 +201,27 @@ def style_of(name: str) -> tuple:
     return (h % 3, a, b, pattern, float(rng.uniform(0.2, 4.0)) * (10.0 if pattern == SPECKLE else 1.0))
 
 
+def rectangles(label: np.ndarray, lo, cell: float) -> list:
+    """Rectangles (x0, z0, x1, z1, label) covering the cells of equal nonzero label of a grid whose cell
+    (i, j) spans lo + (i, j) * cell .. lo + (i + 1, j + 1) * cell: runs along z, then equal runs across x."""
+    nx, nz = label.shape
+    out, runs = [], {}
+    for i in range(nx + 1):
+        new = {}
+        j = 0
+        while i < nx and j < nz:
+            k = j
+            while k < nz and label[i, k] == label[i, j]:
+                k += 1
+            if label[i, j]:
+                new[(j, k, label[i, j])] = runs.pop((j, k, label[i, j]), i)
+            j = k
+        for (j, k, v), start in runs.items():
+            out.append((lo[0] + start * cell, lo[1] + j * cell, lo[0] + i * cell, lo[1] + k * cell, v))
+        runs = new
+    return out
+
+
 @dataclass
 class Room:
     """The room shell: floor at `floor_y`, ceiling at floor_y + height, walls on the rectangle
@@ -258,26 +279,8 @@ class Room:
         lift = bottom - floor_y
         tops = np.where(~clear & (lift > 0.2) & (lift < 1.1), np.round(bottom * 100), 0)
 
-        def merged(label):
-            """Rectangles of equal nonzero label: runs along z, then equal runs across x."""
-            out, runs = [], {}
-            for i in range(nx + 1):
-                new = {}
-                j = 0
-                while i < nx and j < nz:
-                    k = j
-                    while k < nz and label[i, k] == label[i, j]:
-                        k += 1
-                    if label[i, j]:
-                        new[(j, k, label[i, j])] = runs.pop((j, k, label[i, j]), i)
-                    j = k
-                for (j, k, v), start in runs.items():
-                    out.append((lo[0] + start * cell, lo[1] + j * cell, lo[0] + i * cell, lo[1] + k * cell, v))
-                runs = new
-            return out
-
-        blocks = [r[:4] for r in merged(walls.astype(int))]
-        plinths = [(*r[:4], r[4] / 100) for r in merged(tops.astype(int))]
+        blocks = [r[:4] for r in rectangles(walls.astype(int), lo, cell)]
+        plinths = [(*r[:4], r[4] / 100) for r in rectangles(tops.astype(int), lo, cell)]
         return cls(float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]), height, floor_y,
                    np.asarray(blocks, np.float32).reshape(-1, 4), np.asarray(plinths, np.float32).reshape(-1, 5))
 

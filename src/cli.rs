@@ -215,7 +215,7 @@ pub struct EvalArgs {
     pub show_settings: bool,
 }
 
-fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+pub(crate) fn parse_shard(s: &str) -> Result<(usize, usize), String> {
     let (i, n) = s.split_once('/').ok_or("want I/N, e.g. 0/4")?;
     let (i, n): (usize, usize) = (
         i.parse().map_err(|_| "bad I")?,

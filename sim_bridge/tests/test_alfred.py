@@ -105,3 +105,25 @@ def test_a_blocked_move_faces_something_in_view(alfred_ctl):
                 near += (d[h // 4:, w // 4: 3 * w // 4] < 0.6).mean() > 0.2
                 edges += 1
     assert edges > 300 and near / edges > 0.45, f"{near} of {edges} edges show something near"
+
+
+def test_an_open_move_faces_open_floor(alfred_ctl):
+    """Where two moves ahead are free, the centre of the frame is floor, not a worktop within 0.6 m. In
+    the kitchens whose counter box spans the floor (the bounds of all it held) that held at 354 of 583
+    poses when the box was drawn whole, and holds at 571 now that the cells the agent stands on are cut
+    out of it."""
+    near, poses = 0, 0
+    for n in (2, 3, 13, 21):
+        alfred_ctl.reset(f"FloorPlan{n}")
+        cells = alfred_ctl.step(action="GetReachablePositions").metadata["actionReturn"]
+        reach = {(round(p["x"] / C.GRID_SIZE), round(p["z"] / C.GRID_SIZE)) for p in cells}
+        for ix, iz in sorted(reach)[::3]:
+            for rot, (dx, dz) in ((0, (0, 1)), (90, (1, 0)), (180, (0, -1)), (270, (-1, 0))):
+                if (ix + dx, iz + dz) not in reach or (ix + 2 * dx, iz + 2 * dz) not in reach:
+                    continue
+                d = alfred_ctl.step(action="TeleportFull", x=ix * C.GRID_SIZE, y=C.DEFAULT_AGENT_Y,
+                                    z=iz * C.GRID_SIZE, rotation=rot, horizon=30).depth_frame
+                h, w = d.shape
+                near += (d[h // 4:, w // 4: 3 * w // 4] < 0.6).mean() > 0.2
+                poses += 1
+    assert poses > 500 and near / poses < 0.05, f"{near} of {poses} open moves face something near"

@@ -9,6 +9,7 @@ import pytest
 
 from sim_bridge import render
 from sim_bridge.bench import random_walk, synthetic_kitchen
+from sim_bridge.controller import _off_the_floor
 from sim_bridge.render import Renderer, RenderView, Room, class_names
 
 NAMES = class_names()
@@ -266,6 +267,18 @@ def test_room_from_cells_keeps_objects_and_fills_under_floating_boxes():
     assert not inside(room.plinths, 1.5, 1.75) and not inside(room.blocks, 1.5, 1.75)
     assert not inside(room.blocks, -0.75, 0.25)  # an object rests there
     assert inside(room.blocks, 0.75, -0.6) and not inside(room.blocks, 0.75, -0.2)
+
+
+def test_a_fixture_over_the_walkable_floor_is_drawn_without_it():
+    lo, hi = np.array([0.0, 0.9, 0.0]), np.array([1.0, 0.95, 1.0])  # cells 0..4 on each axis
+    assert _off_the_floor(lo, hi, {(9, 9), (4, 5)}) == [(lo, hi)]  # touches no reachable centre: whole
+    reach = {(i, j) for i in range(1, 5) for j in range(1, 5)}  # an L of worktop along x = 0 and z = 0
+    parts = _off_the_floor(lo, hi, reach)
+    area = sum((h[0] - l[0]) * (h[2] - l[2]) for l, h in parts)
+    assert area == pytest.approx(1.0 - 0.875 ** 2)
+    for l, h in parts:
+        assert (l[1], h[1]) == (0.9, 0.95)
+        assert not any(l[0] < i * 0.25 < h[0] and l[2] < j * 0.25 < h[2] for i, j in reach)
 
 
 def test_in_view():

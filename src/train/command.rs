@@ -114,6 +114,10 @@ pub struct PretrainVisionArgs {
     /// Cache a trajectory only if the simulator refused at most N of its expert actions.
     #[arg(long, default_value_t = 0)]
     pub max_refused: usize,
+    /// Cache only shard I of N of each split (every N-th distinct trajectory starting at I), so that N
+    /// processes fill one cache side by side, e.g. 0/2 and 1/2 on two cores.
+    #[arg(long, value_parser = crate::cli::parse_shard, requires = "skip_pretrain")]
+    pub shard: Option<(usize, usize)>,
     #[arg(long, short)]
     pub quiet: bool,
 }
@@ -186,7 +190,10 @@ pub fn pretrain_vision(a: &PretrainVisionArgs) -> Result<()> {
     }
     let (_, _, backbone) = load_backbone(&a.out)?;
     for split in &a.cache {
-        let episodes = a.data.episodes(split, a.cache_limit)?;
+        let mut episodes = a.data.episodes(split, a.cache_limit)?;
+        if let Some((i, n)) = a.shard {
+            episodes = shard_trajectories(episodes, i, n);
+        }
         let dir = a.out.join("features").join(split);
         let pb = bar(episodes.len(), a.quiet, "features {prefix} {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}]");
         pb.set_prefix(split.clone());
@@ -195,7 +202,10 @@ pub fn pretrain_vision(a: &PretrainVisionArgs) -> Result<()> {
         eprintln!("{split}: {} trajectories rendered into {}", report.rendered, dir.display());
         if !report.failed.is_empty() {
             let list: Vec<String> = report.failed.iter().map(|(id, e)| format!("{id}\t{e}")).collect();
-            let path = dir.join("failed.tsv");
+            let path = dir.join(match a.shard {
+                Some((i, n)) => format!("failed-{i}-of-{n}.tsv"),
+                None => "failed.tsv".into(),
+            });
             std::fs::write(&path, list.join("\n") + "\n")?;
             eprintln!("warning: {split}: {} trajectories could not be replayed (listed in {})", list.len(), path.display());
         }
@@ -209,6 +219,19 @@ pub fn pretrain_vision(a: &PretrainVisionArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The episodes of every `n`-th distinct trajectory starting at `i`: a trajectory's annotations share
+/// one cache file, so they stay in one shard.
+fn shard_trajectories(episodes: Vec<Episode>, i: usize, n: usize) -> Vec<Episode> {
+    let mut index = std::collections::HashMap::new();
+    episodes
+        .into_iter()
+        .filter(|ep| {
+            let next = index.len();
+            *index.entry(traj_key(ep)).or_insert(next) % n == i
+        })
+        .collect()
 }
 
 #[derive(Debug, Clone, Args)]
@@ -365,5 +388,23 @@ pub fn bench(cmd: &BenchCommand) -> Result<()> {
             crate::bench::run(&b)?;
             Ok(())
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_shard_takes_whole_trajectories() {
+        let data = DataArgs { alfred_root: None, episodes: Some(crate::cli::repo_root().join("episodes")) };
+        let episodes = data.episodes("valid_seen", None).unwrap();
+        let shards: Vec<Vec<Episode>> = (0..3).map(|i| shard_trajectories(episodes.clone(), i, 3)).collect();
+        assert_eq!(shards.iter().map(Vec::len).sum::<usize>(), episodes.len());
+        let keys = |s: &Vec<Episode>| s.iter().map(traj_key).collect::<std::collections::HashSet<_>>();
+        let (a, b, c) = (keys(&shards[0]), keys(&shards[1]), keys(&shards[2]));
+        assert!(!a.is_empty() && !b.is_empty() && !c.is_empty());
+        assert!(a.is_disjoint(&b) && b.is_disjoint(&c) && a.is_disjoint(&c));
+        assert!(episodes.len() > a.len() + b.len() + c.len(), "the embedded split has several annotations per trajectory");
     }
 }

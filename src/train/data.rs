@@ -150,7 +150,10 @@ impl FeatureStore {
     pub fn save_one(dir: &Path, traj_key: &str, features: &Tensor) -> Result<(), DataError> {
         let path = Self::file_for(dir, traj_key);
         let tensors = HashMap::from([("features".to_string(), features.to_dtype(DType::F16).map_err(|e| tensor_err(&path, e))?)]);
-        candle_core::safetensors::save(&tensors, &path).map_err(|e| tensor_err(&path, e))
+        // written aside, then renamed: an interrupted run leaves no half file that a resumed run would trust
+        let part = path.with_extension("part");
+        candle_core::safetensors::save(&tensors, &part).map_err(|e| tensor_err(&part, e))?;
+        std::fs::rename(&part, &path).map_err(|e| tensor_err(&path, e.into()))
     }
 
     /// One trajectory's cached features.
