@@ -426,8 +426,8 @@ class Controller:
                         hi[axis] = lo[axis] + depth
                 parts = _off_the_floor(lo, hi, w.scene.reachable)
                 where[k] = len(ids)
-                for lo, hi in parts:
-                    c, size = (lo + hi) / 2, hi - lo
+                for plo, phi in parts:
+                    c, size = (plo + phi) / 2, phi - plo
                     rows.append([c[0], c[1], c[2], size[0], size[1], size[2], 0.0, C.TYPE_INDEX[o.type]])
                     ids.append(t["objectId"])
                 static_rows = len(rows)

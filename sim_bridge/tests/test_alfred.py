@@ -83,27 +83,46 @@ def test_alfred_floor_plans_load_with_receptacles(alfred_root):
         assert c.step(action="GetReachablePositions").metadata["actionReturn"]
 
 
-def test_a_blocked_move_faces_something_in_view(alfred_ctl):
-    """At the edge of the walkable floor, looking down 30 degrees as ALFRED's agents do, something stands
-    within 0.6 m in the centre of the frame (walls, plinths, furniture) at half the edges (210 of 400); with
-    the walls 1 m out and nothing under the worktops the stub showed that at 104 of them."""
-    near, edges = 0, 0
-    for n in (1, 201, 301, 401):
-        alfred_ctl.reset(f"FloorPlan{n}")
-        cells = alfred_ctl.step(action="GetReachablePositions").metadata["actionReturn"]
+HEADINGS = ((0, (0, 1)), (90, (1, 0)), (180, (0, -1)), (270, (-1, 0)))  # rotation, the grid step it faces
+
+
+def edge_poses(ctl, plans, stride=1):
+    """(plan, reachable cells, ix, iz, rotation, dx, dz) at every stride-th reachable cell of each plan, facing
+    each heading."""
+    for n in plans:
+        ctl.reset(f"FloorPlan{n}")
+        cells = ctl.step(action="GetReachablePositions").metadata["actionReturn"]
         reach = {(round(p["x"] / C.GRID_SIZE), round(p["z"] / C.GRID_SIZE)) for p in cells}
-        for ix, iz in sorted(reach):
-            for rot, (dx, dz) in ((0, (0, 1)), (90, (1, 0)), (180, (0, -1)), (270, (-1, 0))):
-                if (ix + dx, iz + dz) in reach:
-                    continue
-                ev = alfred_ctl.step(action="TeleportFull", x=ix * C.GRID_SIZE, y=C.DEFAULT_AGENT_Y,
-                                     z=iz * C.GRID_SIZE, rotation=rot, horizon=30)
-                assert ev.metadata["lastActionSuccess"], (n, ix, iz, ev.metadata["errorMessage"])
-                assert not alfred_ctl.step(action="MoveAhead").metadata["lastActionSuccess"], (n, ix, iz, rot)
-                d = ev.depth_frame
-                h, w = d.shape
-                near += (d[h // 4:, w // 4: 3 * w // 4] < 0.6).mean() > 0.2
-                edges += 1
+        for ix, iz in sorted(reach)[::stride]:
+            for rot, (dx, dz) in HEADINGS:
+                yield n, reach, ix, iz, rot, dx, dz
+
+
+def look(ctl, ix, iz, rot):
+    """Stand on cell (ix, iz) facing rot, looking down 30 degrees as ALFRED's agents do."""
+    return ctl.step(action="TeleportFull", x=ix * C.GRID_SIZE, y=C.DEFAULT_AGENT_Y, z=iz * C.GRID_SIZE,
+                    rotation=rot, horizon=30)
+
+
+def something_near(depth) -> bool:
+    """More than a fifth of the frame's lower centre is within 0.6 m."""
+    h, w = depth.shape
+    return (depth[h // 4:, w // 4: 3 * w // 4] < 0.6).mean() > 0.2
+
+
+def test_a_blocked_move_faces_something_in_view(alfred_ctl):
+    """At the edge of the walkable floor something stands within 0.6 m in the centre of the frame (walls,
+    plinths, furniture) at half the edges (206 of 400); with the walls 1 m out and nothing under the worktops
+    the stub showed that at 104 of them."""
+    near, edges = 0, 0
+    for n, reach, ix, iz, rot, dx, dz in edge_poses(alfred_ctl, (1, 201, 301, 401)):
+        if (ix + dx, iz + dz) in reach:
+            continue
+        ev = look(alfred_ctl, ix, iz, rot)
+        assert ev.metadata["lastActionSuccess"], (n, ix, iz, ev.metadata["errorMessage"])
+        assert not alfred_ctl.step(action="MoveAhead").metadata["lastActionSuccess"], (n, ix, iz, rot)
+        near += something_near(ev.depth_frame)
+        edges += 1
     assert edges > 300 and near / edges > 0.45, f"{near} of {edges} edges show something near"
 
 
@@ -113,17 +132,9 @@ def test_an_open_move_faces_open_floor(alfred_ctl):
     poses when the box was drawn whole, and holds at 571 now that the cells the agent stands on are cut
     out of it."""
     near, poses = 0, 0
-    for n in (2, 3, 13, 21):
-        alfred_ctl.reset(f"FloorPlan{n}")
-        cells = alfred_ctl.step(action="GetReachablePositions").metadata["actionReturn"]
-        reach = {(round(p["x"] / C.GRID_SIZE), round(p["z"] / C.GRID_SIZE)) for p in cells}
-        for ix, iz in sorted(reach)[::3]:
-            for rot, (dx, dz) in ((0, (0, 1)), (90, (1, 0)), (180, (0, -1)), (270, (-1, 0))):
-                if (ix + dx, iz + dz) not in reach or (ix + 2 * dx, iz + 2 * dz) not in reach:
-                    continue
-                d = alfred_ctl.step(action="TeleportFull", x=ix * C.GRID_SIZE, y=C.DEFAULT_AGENT_Y,
-                                    z=iz * C.GRID_SIZE, rotation=rot, horizon=30).depth_frame
-                h, w = d.shape
-                near += (d[h // 4:, w // 4: 3 * w // 4] < 0.6).mean() > 0.2
-                poses += 1
+    for _, reach, ix, iz, rot, dx, dz in edge_poses(alfred_ctl, (2, 3, 13, 21), stride=3):
+        if (ix + dx, iz + dz) not in reach or (ix + 2 * dx, iz + 2 * dz) not in reach:
+            continue
+        near += something_near(look(alfred_ctl, ix, iz, rot).depth_frame)
+        poses += 1
     assert poses > 500 and near / poses < 0.05, f"{near} of {poses} open moves face something near"
