@@ -10,7 +10,7 @@ use etclip::train::checkpoint::{self, CheckpointError};
 use etclip::train::data::{collate, FeatureStore, Sample};
 use etclip::train::loss::losses;
 use etclip::train::tokenize::WordVocab;
-use etclip::train::trainer::{train, Dataset, Run, TrainError, TrainOptions};
+use etclip::train::trainer::{self, train, Dataset, Run, TrainError, TrainOptions};
 use etclip::vision::{Backbone, BackboneConfig};
 
 fn tiny_config(words: usize) -> Config {
@@ -126,6 +126,9 @@ fn same_seed_gives_identical_weights_and_resume_is_exact() {
     let resumed = train(&run_in(&c, &w, &bb, true), &data, &[]).unwrap();
     assert_eq!(resumed.len(), 1);
     assert_eq!(weights(&a), weights(&c), "resume continues exactly");
+    let log: Vec<serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(c.join(trainer::LOG_FILE)).unwrap()).unwrap();
+    let epochs: Vec<u64> = log.iter().map(|r| r["epoch"].as_u64().unwrap()).collect();
+    assert_eq!(epochs, [1, 2], "the resumed run's log keeps the epoch before the interruption");
 
     let mut other = run_in(&b, &w, &bb, false);
     other.options.seed = 99;

@@ -356,8 +356,7 @@ pub fn train(a: &TrainArgs) -> Result<()> {
         resume: a.resume,
         show_progress: !a.quiet,
     };
-    let reports = trainer::train(&run, &train_set, &valid)?;
-    std::fs::write(a.out.join("train_log.json"), serde_json::to_string_pretty(&reports)?)?;
+    trainer::train(&run, &train_set, &valid)?;
     eprintln!("checkpoint: {}", checkpoint::resolve(&a.out)?.display());
     Ok(())
 }

@@ -8,7 +8,7 @@
 //! resumed run ends with the same weights as an uninterrupted one.
 
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use candle_nn::VarMap;
@@ -74,7 +74,7 @@ pub struct Dataset {
 }
 
 /// What one epoch measured.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EpochReport {
     pub epoch: usize,
     pub lr: f64,
@@ -84,7 +84,7 @@ pub struct EpochReport {
 }
 
 /// Teacher-forced metrics on one valid split (means over batches, eval mode).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ValidReport {
     pub split: String,
     pub loss: f32,
@@ -126,6 +126,22 @@ pub struct Run<'a> {
 
 fn epoch_dir_name(epoch: usize) -> String {
     format!("epoch_{epoch:02}")
+}
+
+/// Each epoch folder keeps its own report, and the run's log is rebuilt from them after every epoch: an
+/// interrupted run's log is current, and a resumed run's log still holds the epochs before the interruption.
+const REPORT_FILE: &str = "report.json";
+pub const LOG_FILE: &str = "train_log.json";
+
+fn write_log(out_dir: &Path, epochs: usize) -> Result<(), CheckpointError> {
+    let mut reports = Vec::new();
+    for epoch in 1..=epochs {
+        let path = out_dir.join(epoch_dir_name(epoch)).join(REPORT_FILE);
+        if path.exists() {
+            reports.push(checkpoint::read_json::<EpochReport>(&path)?);
+        }
+    }
+    checkpoint::write_json(&out_dir.join(LOG_FILE), &reports)
 }
 
 /// Teacher-forced metrics over a dataset in eval mode (no dropout).
@@ -228,9 +244,6 @@ pub fn train(run: &Run, train: &Dataset, valid: &[Dataset]) -> Result<Vec<EpochR
         let samples_per_s = seen as f32 / start.elapsed().as_secs_f32();
         let valid = valid.iter().map(|v| validate(&model, v, opts.batch_size, opts.valid_limit)).collect::<Result<Vec<_>, _>>()?;
         manifest.epoch = epoch + 1;
-        let name = epoch_dir_name(epoch + 1);
-        checkpoint::save(&run.out_dir.join(&name), &manifest, run.words, &varmap, run.backbone.1, Some(&optim))?;
-        checkpoint::mark_latest(&run.out_dir, &name)?;
         let report = EpochReport {
             epoch: epoch + 1,
             lr: optim.lr,
@@ -238,6 +251,13 @@ pub fn train(run: &Run, train: &Dataset, valid: &[Dataset]) -> Result<Vec<EpochR
             samples_per_s,
             valid,
         };
+        let name = epoch_dir_name(epoch + 1);
+        let dir = run.out_dir.join(&name);
+        std::fs::create_dir_all(&dir).map_err(|source| CheckpointError::Io { path: dir.clone(), source })?;
+        checkpoint::write_json(&dir.join(REPORT_FILE), &report)?;
+        checkpoint::save(&dir, &manifest, run.words, &varmap, run.backbone.1, Some(&optim))?;
+        checkpoint::mark_latest(&run.out_dir, &name)?;
+        write_log(&run.out_dir, epoch + 1)?;
         if run.show_progress {
             let valid: Vec<String> = report
                 .valid
