@@ -22,7 +22,7 @@ use crate::metrics::Breakdown;
 use crate::policy::Policy;
 use crate::score::{goal_conditions, EpisodeScore, Goal, SubgoalTracker};
 use crate::sim::Simulator;
-use crate::vocab::TaskType;
+use crate::vocab::{Action, TaskType};
 
 /// How an episode ended up.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -62,6 +62,10 @@ pub struct EpisodeResult {
     /// The first refused step: "t=<step> <action> <objectId>: <reason>".
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub first_failure: Option<String>,
+    /// Leading decisions whose action is the expert's (`plan.low_actions`, then stop; targets not compared):
+    /// where the policy left the demonstration. None without a plan.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub expert_prefix: Option<usize>,
     /// Index of the last completed expert subgoal (-1: none; see `score::SubgoalTracker`).
     #[serde(default)]
     pub last_subgoal: isize,
@@ -110,6 +114,7 @@ impl EpisodeResult {
             decisions: 0,
             fails: 0,
             first_failure: None,
+            expert_prefix: None,
             last_subgoal: -1,
             subgoals: 0,
             sim_steps: 0,
@@ -168,6 +173,44 @@ pub trait Runner {
     fn run(&mut self, refs: &[EpisodeRef], sink: &mut dyn Reporter) -> std::io::Result<()>;
 }
 
+/// Counts the leading decisions that repeat the expert's actions.
+struct ExpertPrefix {
+    /// The plan's actions then stop; None for an action name this build does not know (it matches nothing).
+    plan: Option<Vec<Option<Action>>>,
+    len: usize,
+    left: bool,
+}
+
+impl ExpertPrefix {
+    fn new(traj: &TrajData) -> ExpertPrefix {
+        let plan = traj.plan.as_ref().map(|p| {
+            p.low_actions
+                .iter()
+                .map(|a| a.discrete_action.typed())
+                .chain([Some(Action::Stop)])
+                .collect()
+        });
+        ExpertPrefix {
+            plan,
+            len: 0,
+            left: false,
+        }
+    }
+
+    fn update(&mut self, decided: Action) {
+        let Some(plan) = &self.plan else { return };
+        if !self.left && plan.get(self.len) == Some(&Some(decided)) {
+            self.len += 1;
+        } else {
+            self.left = true;
+        }
+    }
+
+    fn len(&self) -> Option<usize> {
+        self.plan.as_ref().map(|_| self.len)
+    }
+}
+
 /// Runs one episode to its end. `Err` carries the reason the episode errored.
 pub fn run_episode<S: Simulator>(
     env: &mut AlfredEnv<S>,
@@ -180,6 +223,7 @@ pub fn run_episode<S: Simulator>(
     env.reset(episode).map_err(|e| e.to_string())?;
     let with_frame = policy.needs_frames();
     let mut first_failure = None;
+    let mut on_expert = ExpertPrefix::new(&episode.traj);
     let mut subgoals = SubgoalTracker::new(&episode.traj);
     let mut thor_action = String::new();
     while env.end().is_none() {
@@ -199,6 +243,7 @@ pub fn run_episode<S: Simulator>(
                 rec.error
             ));
         }
+        on_expert.update(rec.decided);
         if let Some(a) = rec.thor.as_ref().and_then(|c| c["action"].as_str()) {
             thor_action = a.to_string();
         }
@@ -232,6 +277,7 @@ pub fn run_episode<S: Simulator>(
     r.decisions = env.decisions();
     r.fails = env.fails();
     r.first_failure = first_failure;
+    r.expert_prefix = on_expert.len();
     (r.last_subgoal, r.subgoals) = subgoals.progress();
     r.sim_steps = env.sim_steps();
     r.wall_s = start.elapsed().as_secs_f64();

@@ -571,6 +571,12 @@ fn gen_is_byte_identical_per_seed_and_the_expert_replays_it() {
             "{}: the expert completes every subgoal",
             ep.id
         );
+        assert_eq!(
+            res.expert_prefix,
+            Some(res.decisions),
+            "{}: the expert never leaves its plan",
+            ep.id
+        );
     }
     std::fs::remove_dir_all(&tmp).ok();
 }

@@ -7,12 +7,14 @@
 use std::path::{Path, PathBuf};
 
 use etclip::env::{AlfredEnv, EnvSettings};
+use etclip::episode::Episode;
 use etclip::eval::{run_eval, EpisodeResult, InProcess, Status};
 use etclip::loader::{self, default_alfred_root, EpisodeRef, Source};
-use etclip::policy::ExpertPolicy;
+use etclip::policy::{Decision, ExpertPolicy, Observation, Policy, PolicyError};
 use etclip::report::{read_results, ResultsFile, Summary};
 use etclip::sim::fake::FakeSim;
 use etclip::sim::{Backend, InstanceMap, Metadata, PySim, SimConfig};
+use etclip::vocab::Action;
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -138,6 +140,60 @@ fn results_file_appends_and_reads_back_for_resume() {
     assert_eq!(back.len(), 2);
     assert_eq!(back[1].id, "t:1");
     assert_eq!(back[1].env["max_steps"], 1000);
+    assert_eq!(
+        back[1].expert_prefix,
+        Some(2),
+        "the expert's one action, then stop"
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// Plays fixed actions, then stops.
+struct Scripted(Vec<Action>, usize);
+
+impl Policy for Scripted {
+    fn name(&self) -> String {
+        "scripted".into()
+    }
+    fn reset(&mut self, _: &Episode) -> Result<(), PolicyError> {
+        self.1 = 0;
+        Ok(())
+    }
+    fn act(&mut self, _: &Observation<'_>) -> Result<Decision, PolicyError> {
+        self.1 += 1;
+        Ok(Decision::new(
+            self.0.get(self.1 - 1).copied().unwrap_or(Action::Stop),
+            None,
+        ))
+    }
+    fn needs_frames(&self) -> bool {
+        false
+    }
+}
+
+#[test]
+fn expert_prefix_counts_the_decisions_before_the_policy_leaves_the_plan() {
+    let d = temp_dir("prefix");
+    std::fs::write(d.join("traj_data.json"), GOOD).unwrap();
+    let r = &loader::list(&Source::File(d.join("traj_data.json"))).unwrap()[0];
+    for (script, prefix) in [
+        (vec![Action::RotateRight], 0),
+        (
+            vec![Action::RotateLeft, Action::RotateRight, Action::RotateLeft],
+            1,
+        ),
+        (vec![Action::RotateLeft], 2),
+    ] {
+        let mut runner = InProcess::new(
+            AlfredEnv::new(fake(), EnvSettings::default()),
+            Box::new(Scripted(script.clone(), 0)),
+        );
+        assert_eq!(
+            runner.run_one(r, &mut ()).expert_prefix,
+            Some(prefix),
+            "{script:?}"
+        );
+    }
     std::fs::remove_dir_all(&d).unwrap();
 }
 
