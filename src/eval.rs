@@ -178,7 +178,6 @@ struct ExpertPrefix {
     /// The plan's actions then stop; None for an action name this build does not know (it matches nothing).
     plan: Option<Vec<Option<Action>>>,
     len: usize,
-    left: bool,
 }
 
 impl ExpertPrefix {
@@ -190,19 +189,14 @@ impl ExpertPrefix {
                 .chain([Some(Action::Stop)])
                 .collect()
         });
-        ExpertPrefix {
-            plan,
-            len: 0,
-            left: false,
-        }
+        ExpertPrefix { plan, len: 0 }
     }
 
-    fn update(&mut self, decided: Action) {
+    /// Decision `t`: it extends the prefix only while every earlier one did.
+    fn update(&mut self, t: usize, decided: Action) {
         let Some(plan) = &self.plan else { return };
-        if !self.left && plan.get(self.len) == Some(&Some(decided)) {
+        if self.len == t && plan.get(t) == Some(&Some(decided)) {
             self.len += 1;
-        } else {
-            self.left = true;
         }
     }
 
@@ -243,7 +237,7 @@ pub fn run_episode<S: Simulator>(
                 rec.error
             ));
         }
-        on_expert.update(rec.decided);
+        on_expert.update(rec.t, rec.decided);
         if let Some(a) = rec.thor.as_ref().and_then(|c| c["action"].as_str()) {
             thor_action = a.to_string();
         }

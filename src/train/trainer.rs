@@ -253,9 +253,9 @@ pub fn train(run: &Run, train: &Dataset, valid: &[Dataset]) -> Result<Vec<EpochR
         };
         let name = epoch_dir_name(epoch + 1);
         let dir = run.out_dir.join(&name);
-        std::fs::create_dir_all(&dir).map_err(|source| CheckpointError::Io { path: dir.clone(), source })?;
-        checkpoint::write_json(&dir.join(REPORT_FILE), &report)?;
         checkpoint::save(&dir, &manifest, run.words, &varmap, run.backbone.1, Some(&optim))?;
+        // before `latest` moves: the epoch a resumed run starts from always has its report
+        checkpoint::write_json(&dir.join(REPORT_FILE), &report)?;
         checkpoint::mark_latest(&run.out_dir, &name)?;
         write_log(&run.out_dir, epoch + 1)?;
         if run.show_progress {
