@@ -86,7 +86,7 @@ def test_alfred_floor_plans_load_with_receptacles(alfred_root):
 HEADINGS = ((0, (0, 1)), (90, (1, 0)), (180, (0, -1)), (270, (-1, 0)))  # rotation, the grid step it faces
 
 
-def edge_poses(ctl, plans, stride=1):
+def cell_poses(ctl, plans, stride=1):
     """(plan, reachable cells, ix, iz, rotation, dx, dz) at every stride-th reachable cell of each plan, facing
     each heading."""
     for n in plans:
@@ -115,7 +115,7 @@ def test_a_blocked_move_faces_something_in_view(alfred_ctl):
     plinths, furniture) at half the edges (206 of 400); with the walls 1 m out and nothing under the worktops
     the stub showed that at 104 of them."""
     near, edges = 0, 0
-    for n, reach, ix, iz, rot, dx, dz in edge_poses(alfred_ctl, (1, 201, 301, 401)):
+    for n, reach, ix, iz, rot, dx, dz in cell_poses(alfred_ctl, (1, 201, 301, 401)):
         if (ix + dx, iz + dz) in reach:
             continue
         ev = look(alfred_ctl, ix, iz, rot)
@@ -132,7 +132,7 @@ def test_an_open_move_faces_open_floor(alfred_ctl):
     poses when the box was drawn whole, and holds at 571 now that the cells the agent stands on are cut
     out of it."""
     near, poses = 0, 0
-    for _, reach, ix, iz, rot, dx, dz in edge_poses(alfred_ctl, (2, 3, 13, 21), stride=3):
+    for _, reach, ix, iz, rot, dx, dz in cell_poses(alfred_ctl, (2, 3, 13, 21), stride=3):
         if (ix + dx, iz + dz) not in reach or (ix + 2 * dx, iz + 2 * dz) not in reach:
             continue
         near += something_near(look(alfred_ctl, ix, iz, rot).depth_frame)
