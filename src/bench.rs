@@ -21,9 +21,9 @@ use crate::policy::et_policy::EtPolicy;
 use crate::policy::{self, PolicySpec};
 use crate::sim::{PySim, SimConfig};
 use crate::timing::process_cpu;
+use crate::tokenize::WordVocab;
 use crate::train::data::{collate, FeatureStore, Sample};
 use crate::train::loss::losses;
-use crate::train::tokenize::WordVocab;
 use crate::vision::{Backbone, BackboneConfig};
 
 #[derive(Debug, Clone, Subcommand)]

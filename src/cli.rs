@@ -25,15 +25,15 @@ pub enum Command {
     /// Evaluate a policy closed-loop on episodes; writes results.jsonl, summary.json, summary.md.
     Eval(EvalArgs),
     /// Join the run folders of an evaluation's shards into one (results.jsonl, summary.json).
-    Merge(crate::eval::merge::MergeArgs),
+    Merge(crate::merge::MergeArgs),
     /// Write ALFRED's leaderboard submission from the runs of tests_seen and tests_unseen.
-    ExportLeaderboard(crate::eval::leaderboard::LeaderboardArgs),
+    ExportLeaderboard(crate::leaderboard::LeaderboardArgs),
     /// Generate new ALFRED-format tasks with a planner expert; writes traj_data files and splits.json.
     Gen(crate::gen::command::GenArgs),
     /// Train the visual backbone on stub renders of expert frames, freeze it, cache frame features.
     PretrainVision(crate::train::command::PretrainVisionArgs),
     /// Pretrain a tiny CLIP on captioned stub renders of training floor plans; zero-shot test on valid_unseen.
-    PretrainClip(crate::clip::command::PretrainClipArgs),
+    PretrainClip(crate::train::clip_command::PretrainClipArgs),
     /// Train the E.T. policy from expert demonstrations (cached features from pretrain-vision).
     Train(crate::train::command::TrainArgs),
     /// Roll out the expert with perturbed navigation and cache the rollouts that still complete the task.

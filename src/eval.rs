@@ -8,8 +8,6 @@
 //! subprocesses in [`workers`].
 
 pub mod batched;
-pub mod leaderboard;
-pub mod merge;
 pub mod subgoals;
 pub mod throughput;
 pub mod workers;

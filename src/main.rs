@@ -14,7 +14,7 @@ use etclip::eval::{self, EpisodeResult, EvalSettings, InProcess, Reporter, Runne
 use etclip::metrics::Breakdown;
 use etclip::report::{self, ResultsFile, Summary};
 use etclip::sim::{PySim, SimConfig};
-use etclip::{loader, policy};
+use etclip::{leaderboard, loader, merge, policy};
 
 fn main() -> ExitCode {
     pin_thread_count();
@@ -63,13 +63,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
             eval_cmd(&settings, args.quiet)
         }
         Command::Merge(args) => {
-            let summary = eval::merge::command(&args)?;
+            let summary = merge::command(&args)?;
             print!("{}", summary.markdown());
             println!("wrote {}", args.out.display());
             Ok(ExitCode::SUCCESS)
         }
         Command::ExportLeaderboard(args) => {
-            let (seen, unseen) = eval::leaderboard::command(&args)?;
+            let (seen, unseen) = leaderboard::command(&args)?;
             println!("wrote {} (tests_seen {seen}, tests_unseen {unseen} episodes)", args.out.display());
             Ok(ExitCode::SUCCESS)
         }
@@ -80,7 +80,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::PretrainVision(args) => {
             etclip::train::command::pretrain_vision(&args).map(|_| ExitCode::SUCCESS)
         }
-        Command::PretrainClip(args) => etclip::clip::command::pretrain_clip(&args).map(|_| ExitCode::SUCCESS),
+        Command::PretrainClip(args) => etclip::train::clip_command::pretrain_clip(&args).map(|_| ExitCode::SUCCESS),
         Command::Train(args) => etclip::train::command::train(&args).map(|_| ExitCode::SUCCESS),
         Command::Corrective(args) => etclip::train::corrective::command::corrective(&args).map(|_| ExitCode::SUCCESS),
         Command::Recipe(args) => etclip::recipe::run(&args).map(|_| ExitCode::SUCCESS),

@@ -9,7 +9,7 @@ use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
 use crate::sim::{Frame, InstanceMap};
-use crate::train::data::object_id_class;
+use crate::vocab::object_id_class;
 
 /// Channels of one feature cell (the last conv's width).
 pub const FEATURE_CHANNELS: usize = 64;

@@ -37,6 +37,14 @@ pub fn object_class_index(name: &str) -> Option<usize> {
     vocab().object_classes.iter().position(|c| c == name)
 }
 
+/// Index of an objectId's class: the prefix before `|`, matched exactly, else ignoring case (THOR spells
+/// a few types differently from E.T.'s list, e.g. GlassBottle / Glassbottle).
+pub fn object_id_class(object_id: &str) -> Option<usize> {
+    let prefix = object_id.split('|').next().unwrap_or(object_id);
+    let classes = &vocab().object_classes;
+    classes.iter().position(|c| c == prefix).or_else(|| classes.iter().position(|c| c.eq_ignore_ascii_case(prefix)))
+}
+
 /// The 12 E.T. actions plus stop: what a policy may decide.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Action {

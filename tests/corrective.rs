@@ -10,12 +10,12 @@ use etclip::episode::Episode;
 use etclip::loader::{self, default_alfred_root, Source};
 use etclip::nn::{init_seeded, var_builder, Init, Rng};
 use etclip::sim::{Backend, PySim, SimConfig};
+use etclip::tokenize::WordVocab;
 use etclip::train::corrective::rollout::{rollout, ExpertPlan, Noise, Rollout, Trajectory, NAVIGATION};
 use etclip::train::corrective::store::{self, Manifest, Perturbation};
 use etclip::train::corrective::{fill, FillReport};
 use etclip::train::data::{collate, traj_key, FeatureStore, Sample};
 use etclip::train::frames::replay_settings;
-use etclip::train::tokenize::WordVocab;
 use etclip::vision::{Backbone, BackboneConfig};
 use etclip::vocab::Action;
 

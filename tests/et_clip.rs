@@ -9,11 +9,11 @@ use candle_nn::VarMap;
 use etclip::clip::{captions, ClipConfig, ClipFolder, ClipTokenizer};
 use etclip::nn::{init_seeded, named_vars, var_builder, Init, Mode, Rng};
 use etclip::policy::et::{Config, EpisodicTransformer};
+use etclip::tokenize::WordVocab;
 use etclip::train::clip_frames::ClipFrames;
 use etclip::train::clip_loss::{reaches_et, EtClip, Settings, Variant, AUX_FILE};
 use etclip::train::data::{collate, FeatureStore, Sample};
 use etclip::train::loss::losses;
-use etclip::train::tokenize::WordVocab;
 use etclip::train::trainer::{train, Dataset, Run, TrainOptions};
 use etclip::vision::{Backbone, BackboneConfig};
 
@@ -149,7 +149,7 @@ fn trained(variant: Variant, dir: &Path) -> HashMap<String, Tensor> {
     train(&run, &data, &[]).unwrap();
     let ck = dir.join("epoch_02");
     assert_eq!(ck.join(AUX_FILE).exists(), variant != Variant::Control);
-    candle_core::safetensors::load(ck.join(etclip::train::checkpoint::MODEL_FILE), &Device::Cpu).unwrap()
+    candle_core::safetensors::load(ck.join(etclip::policy::checkpoint::MODEL_FILE), &Device::Cpu).unwrap()
 }
 
 #[test]

@@ -54,7 +54,7 @@ fn each_variant_trains_and_eval_never_reads_clip() {
             "--cached-only", "--epochs", "1", "--epoch-length", "4", "--batch-size", "2", "--clip", &clip,
             "--clip-variant", variant, "--quiet",
         ]);
-        let ck = etclip::train::checkpoint::load(Path::new(&run)).unwrap();
+        let ck = etclip::policy::checkpoint::load(Path::new(&run)).unwrap();
         assert_eq!(ck.manifest.epoch, 1, "{variant}");
         assert_eq!(ck.dir.join(etclip::train::clip_loss::AUX_FILE).exists(), variant != "control", "{variant}");
     }

@@ -45,7 +45,7 @@ fn pretrain_train_and_evaluate_on_embedded_episodes() {
         "train", "--episodes", eps, "--split", "episodes", "--valid", "episodes", "--vision", vision, "--out", run,
         "--epochs", "1", "--epoch-length", "8", "--valid-limit", "4", "--failed-moves", "0.5", "--quiet",
     ]);
-    let ck = etclip::train::checkpoint::load(Path::new(run)).unwrap();
+    let ck = etclip::policy::checkpoint::load(Path::new(run)).unwrap();
     assert_eq!(ck.manifest.epoch, 1);
 
     etclip(&["eval", "--episodes", eps, "--policy", run, "--limit", "2", "--max-steps", "20", "--out", eval, "--quiet"]);

@@ -5,11 +5,11 @@ use std::path::Path;
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
 use etclip::nn::{init_seeded, named_vars, var_builder, AdamW, Mode, Rng};
+use etclip::policy::checkpoint::{self, CheckpointError};
 use etclip::policy::et::{Config, EpisodicTransformer};
-use etclip::train::checkpoint::{self, CheckpointError};
+use etclip::tokenize::WordVocab;
 use etclip::train::data::{collate, FeatureStore, Sample};
 use etclip::train::loss::losses;
-use etclip::train::tokenize::WordVocab;
 use etclip::train::trainer::{self, train, Dataset, Run, TrainError, TrainOptions};
 use etclip::vision::{Backbone, BackboneConfig};
 
@@ -197,7 +197,7 @@ fn alfred_targets_follow_et() {
     let refs = etclip::loader::list(&source).unwrap();
     let episodes: Vec<_> = refs.iter().map(|r| r.load(&mut None).unwrap()).collect();
     let words = WordVocab::build(&episodes);
-    assert_eq!(&words.words()[..6], etclip::train::tokenize::SPECIALS);
+    assert_eq!(&words.words()[..6], etclip::tokenize::SPECIALS);
     let vocab = etclip::vocab::vocab();
     for ep in &episodes {
         let s = etclip::train::data::sample(ep, &words).unwrap();

@@ -381,8 +381,8 @@ fn leaderboard_export_has_every_test_episode_in_alfreds_shape() {
 fn random_checkpoint(dir: &Path) {
     use etclip::nn::{init_seeded, var_builder};
     use etclip::policy::et::{Config, EpisodicTransformer};
-    use etclip::train::checkpoint::{self, Manifest};
-    use etclip::train::tokenize::WordVocab;
+    use etclip::policy::checkpoint::{self, Manifest};
+    use etclip::tokenize::WordVocab;
     use etclip::vision::{Backbone, BackboneConfig};
     let words = WordVocab::build([]);
     let model = Config::cpu(words.len());

@@ -28,7 +28,7 @@ fn scores(dir: &Path) -> Value {
 #[test]
 fn shipped_checkpoints_load_by_path_and_fit_in_20_mb() {
     for dir in shipped() {
-        let ck = etclip::train::checkpoint::load(&dir).unwrap_or_else(|e| panic!("{e}"));
+        let ck = etclip::policy::checkpoint::load(&dir).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(ck.manifest.seed, scores(&dir)["seed"].as_u64().unwrap(), "{}", dir.display());
         let size: u64 = std::fs::read_dir(&dir).unwrap().flatten().map(|e| e.metadata().unwrap().len()).sum();
         assert!(size <= 20 << 20, "{}: {size} bytes", dir.display());

@@ -8,7 +8,7 @@ use std::collections::HashMap;
 
 use crate::nn::Rng;
 use crate::sim::{Frame, InstanceMap};
-use crate::train::data::object_id_class;
+use crate::vocab::object_id_class;
 use crate::vocab::vocab;
 
 /// Pixels an instance needs to be described (as the backbone's labels: frames.rs).

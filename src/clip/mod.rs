@@ -6,14 +6,12 @@
 //! and constants where HF has parameters: rust_stack.md §4).
 //!
 //! A model folder holds `config.json`, `model.safetensors` and `tokenizer.json`; [`ClipFolder`] loads one.
-//! `etclip pretrain-clip` ([`pretrain`]) writes such a folder for a tiny CLIP trained on captioned stub
+//! `etclip pretrain-clip` ([`crate::train::clip_pretrain`], above this room) writes such a folder for a tiny CLIP trained on captioned stub
 //! renders ([`captions`]).
 
 pub mod captions;
-pub mod command;
 pub mod config;
 pub mod encoder;
-pub mod pretrain;
 pub mod text_model;
 pub mod tokenizer;
 pub mod vision_model;

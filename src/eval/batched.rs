@@ -26,7 +26,7 @@ use crate::agent::{Decision, Observation, Policy, PolicyError, Target};
 use crate::episode::Episode;
 use crate::policy::et::EpisodeCache;
 use crate::policy::et_policy::{EtAgent, EtBackbone};
-use crate::train::tokenize::episode_tokens;
+use crate::tokenize::episode_tokens;
 use crate::vocab::Action;
 
 /// Prefix of a policy request line on a worker's stdout.

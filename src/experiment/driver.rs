@@ -268,7 +268,7 @@ impl Experiment {
                 }
                 args.extend(m.args.iter().map(|a| a.replace("{clip}", &clip.display().to_string())));
                 args.push("-q".into());
-                let resume = train_dir.join(crate::train::checkpoint::LATEST_FILE).exists().then_some("--resume");
+                let resume = train_dir.join(crate::policy::checkpoint::LATEST_FILE).exists().then_some("--resume");
                 if !self.stage(&format!("train {tag}"), &train_dir, args, resume, done)? {
                     return Ok(());
                 }

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::episode::Episode;
 use crate::nn::Mode;
-use crate::train::checkpoint;
+use crate::policy::checkpoint;
 use crate::train::data::{self, collate, FeatureStore, Sample};
 use crate::vocab::vocab;
 

@@ -18,8 +18,8 @@ use serde_json::Value;
 
 use crate::eval::{EpisodeResult, Status};
 use crate::experiment::stats::Outcome;
+use crate::policy::checkpoint;
 use crate::report::read_results;
-use crate::train::checkpoint;
 
 pub const META_FILE: &str = "meta.json";
 pub const SUMMARY_FILE: &str = "summary.json";

@@ -13,7 +13,7 @@
 //!   training counts 0, so it is rare).
 //! - `all`: every episode.
 //!
-//! Words are normalised as E.T. feeds them ([`crate::train::tokenize::tokenize`]: lower-cased, split
+//! Words are normalised as E.T. feeds them ([`crate::tokenize::tokenize`]: lower-cased, split
 //! on anything not alphanumeric, punctuation its own token), then only tokens with a letter are kept.
 //! Nothing is stemmed: "mugs" and "mug" are different tokens to E.T., so a rare inflection is rare.
 
@@ -22,7 +22,7 @@ use std::collections::{BTreeMap, HashMap};
 use serde::{Deserialize, Serialize};
 
 use crate::episode::Episode;
-use crate::train::tokenize::tokenize;
+use crate::tokenize::tokenize;
 
 /// Object-property words by kind.
 pub const PROPERTY_WORDS: [(&str, &[&str]); 4] = [

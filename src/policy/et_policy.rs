@@ -19,11 +19,11 @@ use candle_nn::VarMap;
 use crate::agent::{Decision, Observation, Policy, PolicyError, Target};
 use crate::episode::Episode;
 use crate::nn::var_builder;
+use crate::policy::checkpoint::{self, Manifest, BACKBONE_FILE, CONFIG_FILE};
 use crate::policy::et::{EpisodeCache, EpisodicTransformer, StepOutput};
 use crate::sim::Frame;
-use crate::train::checkpoint::{self, Manifest, BACKBONE_FILE, CONFIG_FILE};
 use crate::timing::{Stopwatch, Timing};
-use crate::train::tokenize::{episode_tokens, WordVocab};
+use crate::tokenize::{episode_tokens, WordVocab};
 use crate::vision::{Backbone, BackboneConfig};
 use crate::vocab::{vocab, Action};
 

@@ -3,6 +3,7 @@
 //! [`PolicySpec`] naming one, and [`build`], which makes the one a run asks
 //! for. The interface they implement lives in [`crate::agent`].
 
+pub mod checkpoint;
 pub mod et;
 pub mod et_policy;
 pub mod expert;

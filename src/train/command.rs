@@ -12,15 +12,15 @@ use crate::env::AlfredEnv;
 use crate::episode::Episode;
 use crate::loader::{self, default_alfred_root, Source};
 use crate::nn::var_builder;
+use crate::policy::checkpoint;
 use crate::policy::et::Config;
 use crate::sim::{Backend, PySim, SimConfig};
-use crate::train::checkpoint;
+use crate::tokenize::WordVocab;
 use crate::train::clip_frames::{self, ClipFrames};
 use crate::train::clip_loss::{self, EtClip, Variant};
 use crate::train::data::{self, traj_key, FeatureStore, Sample};
 use crate::train::failed_moves;
 use crate::train::frames::{cache_features, replay, replay_settings};
-use crate::train::tokenize::WordVocab;
 use crate::train::trainer::{self, Dataset, Run, TrainOptions};
 use crate::vision::{self, Backbone, BackboneConfig, LabelledImages, PretrainOptions};
 

@@ -11,8 +11,8 @@ use candle_core::{DType, Device, Tensor};
 
 use crate::episode::Episode;
 use crate::policy::et::Batch;
-use crate::train::tokenize::WordVocab;
-use crate::vocab::{vocab, Action};
+use crate::tokenize::WordVocab;
+use crate::vocab::{object_id_class, Action};
 
 /// E.T.'s MAX_SUBGOALS (alfred/gen/constants.py).
 pub const MAX_SUBGOALS: f32 = 25.0;
@@ -33,14 +33,6 @@ pub enum DataError {
     MissingFeatures { episode: String, key: String, dir: PathBuf },
     #[error("{}: {source}", path.display())]
     Tensor { path: PathBuf, source: candle_core::Error },
-}
-
-/// Index of an objectId's class: the prefix before `|`, matched exactly, else ignoring case (THOR spells
-/// a few types differently from E.T.'s list, e.g. GlassBottle / Glassbottle).
-pub fn object_id_class(object_id: &str) -> Option<usize> {
-    let prefix = object_id.split('|').next().unwrap_or(object_id);
-    let classes = &vocab().object_classes;
-    classes.iter().position(|c| c == prefix).or_else(|| classes.iter().position(|c| c.eq_ignore_ascii_case(prefix)))
 }
 
 /// One training sample with its targets; frames are looked up by `traj_key`.

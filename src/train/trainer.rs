@@ -16,13 +16,13 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use crate::nn::{init_seeded, named_vars, var_builder, AdamW, Mode, Rng};
+use crate::policy::checkpoint::{self, CheckpointError, Manifest};
 use crate::policy::et::{Config, EpisodicTransformer};
-use crate::train::checkpoint::{self, CheckpointError, Manifest};
+use crate::tokenize::WordVocab;
+use crate::train::clip_loss::EtClip;
 use crate::train::data::{collate, DataError, FeatureStore, Sample};
 use crate::train::failed_moves;
-use crate::train::clip_loss::EtClip;
 use crate::train::loss::{action_hits, losses};
-use crate::train::tokenize::WordVocab;
 use crate::vision::BackboneConfig;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -6,11 +6,11 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 
-use crate::train::checkpoint::BACKBONE_FILE;
-use crate::train::command::{load_backbone, shard_trajectories, start_env, DataArgs};
 use crate::episode::Episode;
+use crate::policy::checkpoint::BACKBONE_FILE;
+use crate::tokenize::WordVocab;
+use crate::train::command::{load_backbone, shard_trajectories, start_env, DataArgs};
 use crate::train::data::traj_key;
-use crate::train::tokenize::WordVocab;
 use crate::train::trainer::Dataset;
 
 use crate::policy::et_policy::EtPolicy;
@@ -67,7 +67,7 @@ pub fn corrective(a: &CorrectiveArgs) -> Result<()> {
     let (perturbation, mut perturb, kind): (_, Box<dyn Perturb>, _) = match &a.policy {
         None => (Perturbation::Noise { chance: a.noise }, Box::new(Noise { chance: a.noise }), "corrective"),
         Some(path) => {
-            let checkpoint = crate::train::checkpoint::resolve(path)?;
+            let checkpoint = crate::policy::checkpoint::resolve(path)?;
             let policy = EtPolicy::load(&checkpoint).with_context(|| format!("--policy {}", path.display()))?;
             (Perturbation::Policy { checkpoint, beta: a.beta }, Box::new(Learner { policy: Box::new(policy), beta: a.beta }), "dagger")
         }

@@ -7,18 +7,17 @@
 use std::collections::VecDeque;
 use std::ops::Range;
 
+use crate::agent::{Decision, Observation, Policy, PolicyError, Target};
 use crate::env::AlfredEnv;
 use crate::episode::Episode;
 use crate::gen::nav::{self, Paths, HORIZON_MAX, HORIZON_MIN, HORIZON_STEP};
 use crate::gen::scene::{Cell, Pose};
 use crate::nn::Rng;
-use crate::agent::{Decision, Observation, Policy, PolicyError, Target};
 use crate::policy::ExpertPolicy;
 use crate::score::{goal_conditions, Goal};
 use crate::sim::{Frame, Simulator};
-use crate::train::data::object_id_class;
 use crate::train::frames::ReplayError;
-use crate::vocab::Action;
+use crate::vocab::{object_id_class, Action};
 
 /// The navigation actions, the only ones a perturbation sends.
 pub const NAVIGATION: [Action; 5] = [Action::MoveAhead, Action::RotateLeft, Action::RotateRight, Action::LookUp, Action::LookDown];

@@ -12,8 +12,8 @@ use candle_core::{DType, Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::episode::Episode;
+use crate::tokenize::WordVocab;
 use crate::train::data::{traj_key, DataError, FeatureStore, Sample, MAX_SUBGOALS};
-use crate::train::tokenize::WordVocab;
 use crate::vocab::Action;
 
 use super::rollout::Step;

@@ -9,17 +9,15 @@ use candle_core::{Device, Tensor, D};
 use candle_nn::VarMap;
 use serde::{Deserialize, Serialize};
 
-use crate::agent::Target;
+use crate::agent::{Policy, Target};
 use crate::clip::captions::{self, Finishes, Seen};
 use crate::clip::{normalize, ClipConfig, ClipModel, ClipTokenizer};
 use crate::env::AlfredEnv;
 use crate::episode::Episode;
 use crate::nn::{named_vars, AdamW, Mode, Rng};
-use crate::agent::Policy;
 use crate::policy::ExpertPolicy;
 use crate::sim::{Frame, InstanceMap, SimError, Simulator};
-use crate::train::data::object_id_class;
-use crate::vocab::Action;
+use crate::vocab::{object_id_class, Action};
 
 /// Objects a whole-frame caption names (the largest ones).
 const OBJECTS_PER_CAPTION: usize = 3;

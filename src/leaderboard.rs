@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, ensure, Context, Result};
 use serde_json::Value;
 
-use super::{EpisodeResult, Status};
+use crate::eval::{EpisodeResult, Status};
 use crate::report;
 
 #[derive(Debug, Clone, clap::Args)]

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, ensure, Context, Result};
 use serde_json::Value;
 
-use super::{EpisodeResult, Tally};
+use crate::eval::{EpisodeResult, Tally};
 use crate::report::{self, Summary};
 
 #[derive(Debug, Clone, clap::Args)]

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::nn::{named_vars, var_builder, AdamW};
 use crate::policy::et::{Config, EpisodicTransformer};
-use crate::train::tokenize::WordVocab;
+use crate::tokenize::WordVocab;
 use crate::vision::BackboneConfig;
 use crate::vocab::vocab;
 

@@ -8,13 +8,13 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use serde::Serialize;
 
-use crate::clip::pretrain::{self, PretrainOptions, ZeroShot};
 use crate::clip::{captions, ClipConfig, ClipFolder, ClipTokenizer};
 use crate::env::AlfredEnv;
 use crate::episode::Episode;
 use crate::gen::{self, FloorPlan, GenConfig};
 use crate::loader::{self, Source};
 use crate::sim::{Backend, PySim, SimConfig};
+use crate::train::clip_pretrain::{self, PretrainOptions, ZeroShot};
 use crate::train::command::{bar, DataArgs};
 use crate::train::data::traj_key;
 use crate::train::frames::replay_settings;
@@ -139,7 +139,7 @@ pub fn pretrain_clip(a: &PretrainClipArgs) -> Result<()> {
 
     let refs: Vec<&Episode> = train.iter().collect();
     let pb = bar(refs.len(), a.quiet, "render {bar:30} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}]");
-    let (shots, failed) = pretrain::collect_shots(&mut env, &refs, size, a.frame_stride, &finishes, |i, n| {
+    let (shots, failed) = clip_pretrain::collect_shots(&mut env, &refs, size, a.frame_stride, &finishes, |i, n| {
         pb.set_position(i as u64);
         pb.set_message(format!("{n} shots"));
     });
@@ -147,7 +147,7 @@ pub fn pretrain_clip(a: &PretrainClipArgs) -> Result<()> {
     for e in &failed {
         eprintln!("warning: skipping {e}");
     }
-    let (probes, failed) = pretrain::collect_probes(&mut env, &heldout, size);
+    let (probes, failed) = clip_pretrain::collect_probes(&mut env, &heldout, size);
     for e in &failed {
         eprintln!("warning: held-out: skipping {e}");
     }
@@ -161,9 +161,9 @@ pub fn pretrain_clip(a: &PretrainClipArgs) -> Result<()> {
     let steps = shots.len().div_ceil(opts.batch_size);
     let pb = bar(steps * opts.epochs, a.quiet, "pretrain {bar:30} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}]");
     let mut eval_err = None;
-    let (vars, model, losses) = pretrain::pretrain(&cfg, &tok, &shots, &opts, |model, epoch, step, steps, loss| {
+    let (vars, model, losses) = clip_pretrain::pretrain(&cfg, &tok, &shots, &opts, |model, epoch, step, steps, loss| {
         if epoch == 0 && step == 0 {
-            match pretrain::zero_shot(model, &tok, &probes) {
+            match clip_pretrain::zero_shot(model, &tok, &probes) {
                 Ok(z) => zero_shot.push(z),
                 Err(e) => eval_err = Some(e),
             }
@@ -171,7 +171,7 @@ pub fn pretrain_clip(a: &PretrainClipArgs) -> Result<()> {
         pb.inc(1);
         pb.set_message(format!("epoch {} loss {loss:.3}", epoch + 1));
         if step + 1 == steps {
-            match pretrain::zero_shot(model, &tok, &probes) {
+            match clip_pretrain::zero_shot(model, &tok, &probes) {
                 Ok(z) => {
                     pb.println(format!("pretrain-clip: epoch {}: loss {loss:.3}; zero-shot {z}", epoch + 1));
                     zero_shot.push(z);
