@@ -7,7 +7,8 @@ plain data that is cheap to cross into Rust:
 - reset(scene) / step(action_json) -> the event's metadata as a JSON string;
 - frame() -> the last event's RGB frame as raw HxWx3 bytes (rendered on request);
 - instances() -> (uint32 little-endian label bytes HxW, list of objectId or None
-  per label), built from instance_segmentation_frame and color_to_object_id.
+  per label), built from instance_segmentation_frame and color_to_object_id;
+- depth() -> the last event's depth frame in metres as float32 little-endian bytes HxW.
 
 No ALFRED semantics live here: which calls to send is the Rust env's job.
 """
@@ -59,6 +60,12 @@ class Bridge:
         lookup = self.event.color_to_object_id
         ids = [lookup.get(((int(c) >> 16) & 255, (int(c) >> 8) & 255, int(c) & 255)) for c in colors]
         return labels.astype("<u4").tobytes(), ids
+
+    def depth(self):
+        depth = self.event.depth_frame
+        if depth is None:
+            raise RuntimeError("the controller renders no depth frame (start it with renderDepthImage=True)")
+        return np.ascontiguousarray(depth, dtype="<f4").tobytes()
 
     def stop(self):
         self.controller.stop()

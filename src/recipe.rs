@@ -16,7 +16,8 @@ use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Args)]
 pub struct RecipeArgs {
-    /// The recipe: cpu-3h (the 2-core CPU recipe), or smoke (seconds, on the embedded episodes).
+    /// The recipe: cpu-3h (the 2-core CPU recipe), cpu-3h-depth (the same with the backbone also learning
+    /// depth), or smoke (seconds, on the embedded episodes).
     #[arg(long, default_value = "cpu-3h")]
     pub preset: String,
     /// Run folder: vision/, et/, eval/ and recipe.json.
@@ -45,6 +46,8 @@ pub struct Preset {
     pub vision_frame_stride: usize,
     pub vision_epochs: usize,
     pub vision_channels: [usize; 4],
+    /// `pretrain-vision --depth-weight` (0: the class loss alone).
+    pub vision_depth_weight: f32,
     /// Trajectories per valid split whose features are cached for teacher-forced validation.
     pub valid_cache: usize,
     /// Processes that cache the train split (and render corrective rollouts) side by side.
@@ -74,6 +77,7 @@ impl Preset {
             vision_frame_stride: 3,
             vision_epochs: 5,
             vision_channels: [16, 32, 64, 64],
+            vision_depth_weight: 0.0,
             valid_cache: 100,
             shards: 2,
             corrective_per_trajectory: 1,
@@ -89,12 +93,16 @@ impl Preset {
         };
         match name {
             "cpu-3h" => Some(cpu_3h),
+            // cpu-3h with a backbone that also learns each cell's depth: the candidate against the policy's
+            // walks into walls (87 of 100 first failures on valid_seen are a blocked MoveAhead).
+            "cpu-3h-depth" => Some(Preset { name: "cpu-3h-depth", vision_depth_weight: 1.0, ..cpu_3h }),
             "smoke" => Some(Preset {
                 name: "smoke",
                 alfred: false,
                 vision_trajectories: 6,
                 vision_frame_stride: 4,
                 vision_epochs: 1,
+                vision_depth_weight: 1.0,
                 valid_cache: 0,
                 shards: 2,
                 train_split: "valid_seen",
@@ -144,6 +152,9 @@ pub fn stages(p: &Preset, out: &Path, seed: u64, alfred_root: Option<&Path>, eva
     ];
     if p.valid_cache > 0 {
         pretrain.extend(["--cache-limit".into(), p.valid_cache.to_string()]);
+    }
+    if p.vision_depth_weight > 0.0 {
+        pretrain.extend(["--depth-weight".into(), p.vision_depth_weight.to_string()]);
     }
     let mut out_stages = vec![
         Stage { name: "vision".into(), commands: vec![cmd(&["pretrain-vision"], &pretrain)], threads: 2 },
@@ -215,7 +226,7 @@ struct Done {
 }
 
 pub fn run(a: &RecipeArgs) -> Result<()> {
-    let preset = Preset::named(&a.preset).with_context(|| format!("unknown recipe preset {:?} (cpu-3h, smoke)", a.preset))?;
+    let preset = Preset::named(&a.preset).with_context(|| format!("unknown recipe preset {:?} (cpu-3h, cpu-3h-depth, smoke)", a.preset))?;
     let stages = stages(&preset, &a.out, a.seed, a.alfred_root.as_deref(), a.eval);
     if a.dry_run {
         for s in &stages {

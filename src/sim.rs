@@ -134,6 +134,14 @@ pub struct InstanceMap {
     pub ids: Vec<Option<String>>,
 }
 
+/// Depth as THOR's `depth_frame`: z-depth in metres, row-major HxW.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthMap {
+    pub width: usize,
+    pub height: usize,
+    pub metres: Vec<f32>,
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
     /// The Python side raised; `message` holds the traceback.
@@ -157,6 +165,8 @@ pub trait Simulator {
     fn frame(&mut self) -> Result<Frame, SimError>;
     /// Instance segmentation of the last event.
     fn instances(&mut self) -> Result<InstanceMap, SimError>;
+    /// Depth of the last event (pretraining targets; the agent never sees it).
+    fn depth(&mut self) -> Result<DepthMap, SimError>;
     /// Running totals of simulator and bridge time (zero where not measured).
     fn timing(&self) -> Timing {
         Timing::default()
@@ -346,6 +356,18 @@ mod py {
             })
         }
 
+        fn depth(&mut self) -> Result<DepthMap, SimError> {
+            let (width, height) = (self.width, self.height);
+            self.call("depth", None, |o| {
+                let raw = o.cast::<PyBytes>().map_err(|e| SimError::Protocol(e.to_string()))?.as_bytes();
+                if raw.len() != width * height * 4 {
+                    return Err(SimError::Protocol(format!("depth has {} bytes, want {height}x{width}x4", raw.len())));
+                }
+                let metres = raw.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+                Ok(DepthMap { width, height, metres })
+            })
+        }
+
         fn timing(&self) -> Timing {
             self.timing
         }
@@ -427,6 +449,11 @@ pub mod fake {
         }
         fn instances(&mut self) -> Result<InstanceMap, SimError> {
             Ok(self.instances.clone())
+        }
+        /// A wall 1 m ahead everywhere.
+        fn depth(&mut self) -> Result<DepthMap, SimError> {
+            let (width, height) = (self.instances.width, self.instances.height);
+            Ok(DepthMap { width, height, metres: vec![1.0; width * height] })
         }
     }
 }

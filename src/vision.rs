@@ -1,6 +1,7 @@
 //! The frozen visual backbone: a small CNN whose 7x7 feature map stands in for E.T.'s ResNet-50 layer-4
 //! features (no pretrained weights are available here). `etclip pretrain-vision` trains it on stub
-//! renders to predict which object classes are visible, then it is frozen and its features cached.
+//! renders to predict which object classes are where (and, with `--depth-weight`, how far each patch
+//! is), then it is frozen and its features cached.
 //!
 //! Features are channels-last, `[cells, channels]` per frame, the layout `policy::et` reads.
 
@@ -8,7 +9,7 @@ use candle_core::{DType, Device, Module, Result, Tensor, D};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
-use crate::sim::{Frame, InstanceMap};
+use crate::sim::{DepthMap, Frame, InstanceMap};
 use crate::vocab::object_id_class;
 
 /// Channels of one feature cell (the last conv's width).
@@ -183,7 +184,27 @@ pub fn cell_labels(inst: &InstanceMap, grid: usize) -> Vec<Vec<(u32, f32)>> {
         .collect()
 }
 
-/// Frames resized for pretraining (u8, channels first) with their per-cell class shares.
+/// Depths beyond this count as this far (metres): past a few cells, distance no longer changes a move.
+pub const MAX_DEPTH: f32 = 5.0;
+
+/// Per feature cell (row-major, as [`cell_labels`]), the mean depth of its patch in metres, each pixel
+/// clipped to [`MAX_DEPTH`]. Walls and floor have no class, so without these targets nothing tells the
+/// backbone how far the wall ahead is, which is what a MoveAhead needs.
+pub fn cell_depths(depth: &DepthMap, grid: usize) -> Vec<f32> {
+    let mut sums = vec![(0f64, 0usize); grid * grid];
+    for y in 0..depth.height {
+        let gy = y * grid / depth.height;
+        for x in 0..depth.width {
+            let d = depth.metres[y * depth.width + x];
+            let cell = &mut sums[gy * grid + x * grid / depth.width];
+            cell.0 += if d.is_finite() { d.clamp(0.0, MAX_DEPTH) as f64 } else { MAX_DEPTH as f64 };
+            cell.1 += 1;
+        }
+    }
+    sums.into_iter().map(|(s, n)| (s / n.max(1) as f64) as f32).collect()
+}
+
+/// Frames resized for pretraining (u8, channels first) with their per-cell class shares and depths.
 #[derive(Debug, Default)]
 pub struct LabelledImages {
     pub size: usize,
@@ -192,6 +213,8 @@ pub struct LabelledImages {
     pixels: Vec<u8>,
     /// Per frame, (cell, class, share) triples.
     labels: Vec<Vec<(u16, u16, f32)>>,
+    /// Per frame, its [`cell_depths`] (grid x grid).
+    depths: Vec<f32>,
 }
 
 impl LabelledImages {
@@ -199,9 +222,11 @@ impl LabelledImages {
         Self { size: cfg.image_size, grid: cfg.image_size / 16, ..Self::default() }
     }
 
-    /// A frame and its [`cell_labels`].
-    pub fn push(&mut self, frame: &Frame, cells: &[Vec<(u32, f32)>]) {
+    /// A frame with its [`cell_labels`] and [`cell_depths`].
+    pub fn push(&mut self, frame: &Frame, cells: &[Vec<(u32, f32)>], depths: &[f32]) {
         assert_eq!(cells.len(), self.grid * self.grid, "cell labels for a {0}x{0} grid", self.grid);
+        assert_eq!(depths.len(), self.grid * self.grid, "cell depths for a {0}x{0} grid", self.grid);
+        self.depths.extend_from_slice(depths);
         self.pixels.extend(resize_area_chw(frame, self.size).into_iter().map(|v| (v * 255.0).round() as u8));
         self.labels.push(cells.iter().enumerate().flat_map(|(i, cs)| cs.iter().map(move |&(c, w)| (i as u16, c as u16, w))).collect());
     }
@@ -214,19 +239,32 @@ impl LabelledImages {
         self.labels.is_empty()
     }
 
-    /// Images (B, 3, S, S) in [0, 1] and per-cell class shares (B, G, G, classes).
-    fn batch(&self, idx: &[usize], classes: usize) -> Result<(Tensor, Tensor)> {
+    /// The median cell depth: the best constant guess under an L1 loss.
+    fn median_depth(&self) -> f32 {
+        let mut sorted = self.depths.clone();
+        sorted.sort_by(f32::total_cmp);
+        sorted.get(sorted.len() / 2).copied().unwrap_or(0.0)
+    }
+
+    /// Images (B, 3, S, S) in [0, 1], per-cell class shares (B, G, G, classes) and depths (B, G, G, 1).
+    fn batch(&self, idx: &[usize], classes: usize) -> Result<(Tensor, Tensor, Tensor)> {
         let (n, cells) = (3 * self.size * self.size, self.grid * self.grid);
         let mut px = Vec::with_capacity(idx.len() * n);
         let mut hot = vec![0f32; idx.len() * cells * classes];
+        let mut depths = Vec::with_capacity(idx.len() * cells);
         for (b, &i) in idx.iter().enumerate() {
             px.extend(self.pixels[i * n..(i + 1) * n].iter().map(|&v| v as f32 / 255.0));
             for &(cell, c, w) in &self.labels[i] {
                 hot[(b * cells + cell as usize) * classes + c as usize] = w;
             }
+            depths.extend_from_slice(&self.depths[i * cells..(i + 1) * cells]);
         }
-        let (s, g) = (self.size, self.grid);
-        Ok((Tensor::from_vec(px, (idx.len(), 3, s, s), &Device::Cpu)?, Tensor::from_vec(hot, (idx.len(), g, g, classes), &Device::Cpu)?))
+        let (s, g, b) = (self.size, self.grid, idx.len());
+        Ok((
+            Tensor::from_vec(px, (b, 3, s, s), &Device::Cpu)?,
+            Tensor::from_vec(hot, (b, g, g, classes), &Device::Cpu)?,
+            Tensor::from_vec(depths, (b, g, g, 1), &Device::Cpu)?,
+        ))
     }
 }
 
@@ -236,11 +274,14 @@ pub struct PretrainOptions {
     pub batch_size: usize,
     pub lr: f64,
     pub seed: u64,
+    /// Weight of the per-cell depth loss (L1, metres) beside the class loss; 0 trains no depth head.
+    #[serde(default)]
+    pub depth_weight: f32,
 }
 
 impl Default for PretrainOptions {
     fn default() -> Self {
-        Self { epochs: 5, batch_size: 32, lr: 1e-3, seed: 1 }
+        Self { epochs: 5, batch_size: 32, lr: 1e-3, seed: 1, depth_weight: 0.0 }
     }
 }
 
@@ -253,14 +294,19 @@ pub fn init_rule(name: &str, dims: &[usize]) -> crate::nn::Init {
     }
 }
 
-/// The pretraining head: one linear map from a feature cell's channels to the 82 class logits, shared
-/// by every cell (a 1x1 convolution). Dropped after pretraining; kept only to score held-out renders.
-pub struct CellHead(candle_nn::Linear);
+/// The pretraining heads, linear maps from a feature cell's channels shared by every cell (1x1
+/// convolutions): to the 82 class logits and, when depth is trained, to the cell's depth in metres.
+/// Dropped after pretraining; kept only to score held-out renders.
+pub struct CellHead {
+    classes: candle_nn::Linear,
+    depth: Option<candle_nn::Linear>,
+}
 
 impl CellHead {
-    /// Images (B, 3, S, S) -> per-cell class logits (B, G, G, classes).
-    pub fn logits(&self, backbone: &Backbone, images: &Tensor) -> Result<Tensor> {
-        self.0.forward(&backbone.feature_map(images)?)
+    /// Images (B, 3, S, S) -> per-cell class logits (B, G, G, classes) and depths (B, G, G, 1).
+    pub fn forward(&self, backbone: &Backbone, images: &Tensor) -> Result<(Tensor, Option<Tensor>)> {
+        let features = backbone.feature_map(images)?;
+        Ok((self.classes.forward(&features)?, self.depth.as_ref().map(|d| d.forward(&features)).transpose()?))
     }
 }
 
@@ -278,9 +324,17 @@ pub fn pretrain(
     let bb_vm = candle_nn::VarMap::new();
     let backbone = Backbone::new(cfg, var_builder(&bb_vm))?;
     let head_vm = candle_nn::VarMap::new();
-    let head = CellHead(candle_nn::linear(cfg.feature_channels(), classes, var_builder(&head_vm).pp("head"))?);
+    let vb = var_builder(&head_vm);
+    let depth = (opts.depth_weight > 0.0).then(|| candle_nn::linear(cfg.feature_channels(), 1, vb.pp("depth_head"))).transpose()?;
+    let head = CellHead { classes: candle_nn::linear(cfg.feature_channels(), classes, vb.pp("head"))?, depth };
     init_seeded(&bb_vm, opts.seed, init_rule)?;
     init_seeded(&head_vm, opts.seed, init_rule)?;
+    if head.depth.is_some() {
+        // Start the depth head at the median depth: from zero, Adam's small steps take most of pretraining to
+        // move the bias metres and the features learn nothing about depth meanwhile.
+        let bias = head_vm.data().lock().expect("VarMap lock poisoned")["depth_head.bias"].clone();
+        bias.set(&Tensor::new(&[data.median_depth()], &Device::Cpu)?)?;
+    }
     let mut vars = named_vars(&bb_vm);
     vars.extend(named_vars(&head_vm));
     let mut opt = AdamW::new(vars, opts.lr, 0.0)?;
@@ -290,8 +344,12 @@ pub fn pretrain(
         Rng::derived(opts.seed, &format!("vision-epoch{epoch}")).shuffle(&mut order);
         let (mut sum, mut n) = (0f32, 0usize);
         for (step, idx) in order.chunks(opts.batch_size).enumerate() {
-            let (images, targets) = data.batch(idx, classes)?;
-            let loss = soft_cross_entropy(&head.logits(&backbone, &images)?, &targets)?;
+            let (images, targets, depths) = data.batch(idx, classes)?;
+            let (logits, depth) = head.forward(&backbone, &images)?;
+            let mut loss = soft_cross_entropy(&logits, &targets)?;
+            if let Some(depth) = depth {
+                loss = (loss + ((depth - depths)?.abs()?.mean_all()? * opts.depth_weight as f64)?)?;
+            }
             opt.step(&loss.backward()?)?;
             let l = loss.to_scalar::<f32>()?;
             sum += l;
@@ -315,6 +373,12 @@ pub struct CellScores {
     pub top1_majority: f32,
     /// Share of all cells whose highest-scoring class (None included) covers most of the patch.
     pub dominant: f32,
+    /// With a depth head: its mean absolute error per cell (metres), and that of the best constant (the
+    /// median of these frames' cell depths), the chance line beside it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_mae: Option<f32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_mae_constant: Option<f32>,
 }
 
 /// Score `head` on `data` (batches of 64).
@@ -324,10 +388,15 @@ pub fn score_cells(backbone: &Backbone, head: &CellHead, data: &LabelledImages) 
     let mut freq = vec![0usize; classes];
     let argmax = |xs: &[f32]| (0..xs.len()).max_by(|&a, &b| xs[a].total_cmp(&xs[b])).unwrap_or(0);
     let idx: Vec<usize> = (0..data.len()).collect();
+    let mut depth_errors = Vec::new();
     for chunk in idx.chunks(64) {
-        let (images, targets) = data.batch(chunk, classes)?;
+        let (images, targets, depths) = data.batch(chunk, classes)?;
         let cells = chunk.len() * data.grid * data.grid;
-        let logits: Vec<Vec<f32>> = head.logits(backbone, &images)?.reshape((cells, classes))?.to_vec2()?;
+        let (logits, depth) = head.forward(backbone, &images)?;
+        if let Some(depth) = depth {
+            depth_errors.extend((depth - depths)?.abs()?.flatten_all()?.to_vec1::<f32>()?);
+        }
+        let logits: Vec<Vec<f32>> = logits.reshape((cells, classes))?.to_vec2()?;
         let targets: Vec<Vec<f32>> = targets.reshape((cells, classes))?.to_vec2()?;
         for (l, t) in logits.iter().zip(&targets) {
             cells_seen += 1;
@@ -342,12 +411,21 @@ pub fn score_cells(backbone: &Backbone, head: &CellHead, data: &LabelledImages) 
         }
     }
     let share = |k: usize, n: usize| if n == 0 { 0.0 } else { k as f32 / n as f32 };
+    let mean = |xs: &[f32]| xs.iter().map(|&x| x as f64).sum::<f64>() as f32 / xs.len().max(1) as f32;
+    let (depth_mae, depth_mae_constant) = if head.depth.is_some() {
+        let median = data.median_depth();
+        (Some(mean(&depth_errors)), Some(mean(&data.depths.iter().map(|d| (d - median).abs()).collect::<Vec<_>>())))
+    } else {
+        (None, None)
+    };
     Ok(CellScores {
         frames: data.len(),
         object_cells,
         top1: share(hits, object_cells),
         top1_majority: share(freq.iter().copied().max().unwrap_or(0), object_cells),
         dominant: share(dominant, cells_seen),
+        depth_mae,
+        depth_mae_constant,
     })
 }
 
@@ -380,6 +458,50 @@ mod tests {
         for (name, var) in crate::nn::named_vars(&vm) {
             let g = grads.get(&var).unwrap_or_else(|| panic!("{name} gets no gradient"));
             assert!(g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() > 0.0, "{name}");
+        }
+    }
+
+    #[test]
+    fn cell_depths_are_each_patchs_mean_clipped_depth() {
+        // 14 x 14 pixels on a 7 x 7 grid: cell 0 at 1 m and 3 m, cell 1 past the clip, the rest at 2 m.
+        let mut metres = vec![2.0f32; 14 * 14];
+        metres[..2].copy_from_slice(&[1.0, 3.0]);
+        metres[14..16].copy_from_slice(&[1.0, 3.0]);
+        metres[2..4].copy_from_slice(&[f32::INFINITY, 40.0]);
+        metres[16..18].copy_from_slice(&[40.0, 40.0]);
+        let cells = cell_depths(&DepthMap { width: 14, height: 14, metres }, 7);
+        assert_eq!(cells.len(), 49);
+        assert_eq!(cells[..3], [2.0, MAX_DEPTH, 2.0]);
+        assert!(cells[2..].iter().all(|&d| d == 2.0));
+    }
+
+    #[test]
+    fn the_depth_head_learns_depth_and_every_weight_trains() {
+        // Frames whose brightness says how far they are: the depth head must beat a constant guess.
+        let cfg = BackboneConfig { image_size: 32, channels: [4, 8, 8, 8] };
+        let mut data = LabelledImages::new(&cfg);
+        let cells = data.grid * data.grid;
+        for k in 0..16 {
+            let grey = (k * 16) as u8;
+            let frame = Frame { width: 32, height: 32, rgb: vec![grey; 32 * 32 * 3] };
+            data.push(&frame, &vec![vec![(0, 1.0)]; cells], &vec![0.5 + k as f32 * 0.25; cells]);
+        }
+        let opts = PretrainOptions { epochs: 60, batch_size: 8, lr: 1e-2, seed: 3, depth_weight: 1.0 };
+        let (vm, head, losses) = pretrain(&cfg, &data, &opts, |_, _, _| {}).unwrap();
+        assert!(losses.last().unwrap() < &(losses[0] * 0.5), "{losses:?}");
+        let scores = score_cells(&Backbone::new(&cfg, crate::nn::var_builder(&vm)).unwrap(), &head, &data).unwrap();
+        let (mae, constant) = (scores.depth_mae.unwrap(), scores.depth_mae_constant.unwrap());
+        assert!(mae < constant * 0.5, "depth error {mae} against a constant's {constant}");
+        // Every backbone and head weight gets a gradient through the joint loss.
+        let (images, targets, depths) = data.batch(&[0, 5, 15], crate::vocab::vocab().object_classes.len()).unwrap();
+        let (logits, depth) = head.forward(&Backbone::new(&cfg, crate::nn::var_builder(&vm)).unwrap(), &images).unwrap();
+        let loss = (soft_cross_entropy(&logits, &targets).unwrap() + (depth.unwrap() - depths).unwrap().abs().unwrap().mean_all().unwrap()).unwrap();
+        let grads = loss.backward().unwrap();
+        for (name, var) in crate::nn::named_vars(&vm) {
+            assert!(grads.get(var.as_tensor()).is_some(), "{name} gets no gradient");
+        }
+        for lin in [&head.classes, head.depth.as_ref().unwrap()] {
+            assert!(grads.get(lin.weight()).is_some(), "a head gets no gradient");
         }
     }
 

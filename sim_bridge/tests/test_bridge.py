@@ -1,4 +1,4 @@
-"""bridge.py, the layer etclip's Rust code calls: metadata as JSON, frames as raw bytes, instance labels."""
+"""bridge.py, the layer etclip's Rust code calls: metadata as JSON, frames as raw bytes, instance labels, depth."""
 
 import json
 
@@ -38,6 +38,14 @@ def test_instance_labels_map_pixels_to_object_ids(bridge):
     lookup = bridge.event.color_to_object_id
     for y, x in [(0, 0), (150, 150), (299, 299), (200, 40)]:
         assert ids[labels[y, x]] == lookup.get(tuple(int(c) for c in seg[y, x]))
+
+
+def test_depth_is_the_depth_frame_in_metres_as_float32_bytes(bridge):
+    bridge.reset("ProcFloorPlan1")
+    raw = bridge.depth()
+    depth = np.frombuffer(raw, "<f4").reshape(300, 300)
+    assert np.array_equal(depth, np.asarray(bridge.event.depth_frame, np.float32))
+    assert 0.0 < depth.min() and depth.max() < 20.0  # inside a room, in metres
 
 
 def test_unknown_backend_is_refused():

@@ -9,7 +9,7 @@ use serde_json::Value;
 
 use crate::args::BackendArg;
 use crate::env::{AlfredEnv, EnvSettings};
-use crate::sim::{Frame, InstanceMap, Metadata, PySim, SimConfig, SimError, Simulator};
+use crate::sim::{DepthMap, Frame, InstanceMap, Metadata, PySim, SimConfig, SimError, Simulator};
 
 use super::{FloorPlan, GenConfig, GenError, GenReport, GenReporter};
 
@@ -95,6 +95,9 @@ impl<S: Simulator> Simulator for Counted<S> {
     }
     fn instances(&mut self) -> Result<InstanceMap, SimError> {
         self.sim.instances()
+    }
+    fn depth(&mut self) -> Result<DepthMap, SimError> {
+        self.sim.depth()
     }
 }
 

@@ -106,6 +106,11 @@ pub struct PretrainVisionArgs {
     pub lr: f64,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Weight of the per-cell depth loss (L1 in metres, from the stub's depth frame) beside the class
+    /// loss: walls and floor have no class, so without it the features need not say how far the wall
+    /// ahead is (0: class loss only).
+    #[arg(long, default_value_t = 0.0)]
+    pub depth_weight: f32,
     /// Output channels of the backbone's four convolutions (the last is the feature width).
     #[arg(long, value_delimiter = ',', default_value = "16,32,64,64")]
     pub channels: Vec<usize>,
@@ -152,7 +157,7 @@ pub fn load_backbone(dir: &Path) -> Result<(BackboneConfig, candle_nn::VarMap, B
 }
 
 /// Expert frames of `n` trajectories spread over `episodes` (one annotation each: frames depend only on
-/// the trajectory), every `stride`-th, with their cell labels.
+/// the trajectory), every `stride`-th, with their cell labels and depths.
 fn render_labelled(env: &mut AlfredEnv<PySim>, episodes: &[Episode], n: usize, stride: usize, cfg: &BackboneConfig, quiet: bool) -> LabelledImages {
     let mut seen = std::collections::HashSet::new();
     let trajs: Vec<&Episode> = episodes.iter().filter(|e| seen.insert(traj_key(e))).collect();
@@ -172,7 +177,7 @@ fn render_labelled(env: &mut AlfredEnv<PySim>, episodes: &[Episode], n: usize, s
         };
         refused += r;
         for f in frames.iter().step_by(stride.max(1)) {
-            images.push(&f.frame, &f.cells);
+            images.push(&f.frame, &f.cells, &f.depths);
         }
         pb.set_message(format!("{} frames", images.len()));
     }
@@ -205,7 +210,7 @@ pub fn pretrain_vision(a: &PretrainVisionArgs) -> Result<()> {
         let channels = a.channels.as_slice().try_into().map_err(|_| anyhow::anyhow!("--channels takes four widths, got {:?}", a.channels))?;
         let cfg = BackboneConfig { channels, ..BackboneConfig::default() };
         let images = render_labelled(&mut env, &a.data.episodes(&a.split, None)?, a.trajectories, a.frame_stride, &cfg, a.quiet);
-        let opts = PretrainOptions { epochs: a.epochs, batch_size: a.batch_size, lr: a.lr, seed: a.seed };
+        let opts = PretrainOptions { epochs: a.epochs, batch_size: a.batch_size, lr: a.lr, seed: a.seed, depth_weight: a.depth_weight };
         let steps = images.len().div_ceil(opts.batch_size);
         let pb = bar(steps * opts.epochs, a.quiet, "pretrain {bar:30} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}]");
         let (vm, head, losses) = vision::pretrain(&cfg, &images, &opts, |e, step, l| {
@@ -225,6 +230,9 @@ pub fn pretrain_vision(a: &PretrainVisionArgs) -> Result<()> {
                 "pretrain-vision: {} object cells of {} {} frames: top-1 object class {:.3} (majority class {:.3}); dominant class of all cells {:.3}",
                 scores.object_cells, scores.frames, a.score_split, scores.top1, scores.top1_majority, scores.dominant
             );
+            if let (Some(mae), Some(constant)) = (scores.depth_mae, scores.depth_mae_constant) {
+                eprintln!("pretrain-vision: cell depth error {mae:.3} m (a constant guess {constant:.3} m)");
+            }
             Some(scores)
         } else {
             None

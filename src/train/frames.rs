@@ -11,7 +11,7 @@ use crate::episode::Episode;
 use crate::policy::ExpertPolicy;
 use crate::sim::{Frame, SimError, Simulator};
 use crate::train::data::{traj_key, DataError, FeatureStore};
-use crate::vision::{cell_labels, Backbone};
+use crate::vision::{cell_depths, cell_labels, Backbone};
 use crate::vocab::Action;
 
 #[derive(Debug, thiserror::Error)]
@@ -26,11 +26,12 @@ pub enum ReplayError {
     Data(#[from] DataError),
 }
 
-/// One expert frame, with the class shares of each cell of a grid over it (pretraining labels, see
-/// [`crate::vision::cell_labels`]; empty unless asked for).
+/// One expert frame, with the class shares and the depth of each cell of a grid over it (pretraining
+/// labels, see [`crate::vision::cell_labels`] and [`cell_depths`]; empty unless asked for).
 pub struct ExpertFrame {
     pub frame: Frame,
     pub cells: Vec<Vec<(u32, f32)>>,
+    pub depths: Vec<f32>,
 }
 
 /// The N + 1 expert frames of an episode, with cell labels on a `grid` x `grid` grid on every `every`-th
@@ -50,11 +51,13 @@ pub fn replay<S: Simulator>(
         let obs = env.observe(true).map_err(sim_err)?;
         let frame = obs.frame.cloned().expect("observe(true) gives a frame");
         let decision = expert.act(&obs).map_err(|e| ReplayError::Plan { episode: episode.id.clone(), message: e.to_string() })?;
-        let cells = match labels {
-            Some((grid, every)) if frames.len() % every == 0 => cell_labels(&env.sim().instances().map_err(sim_err)?, grid),
-            _ => vec![],
+        let (cells, depths) = match labels {
+            Some((grid, every)) if frames.len() % every == 0 => {
+                (cell_labels(&env.sim().instances().map_err(sim_err)?, grid), cell_depths(&env.sim().depth().map_err(sim_err)?, grid))
+            }
+            _ => (vec![], vec![]),
         };
-        frames.push(ExpertFrame { frame, cells });
+        frames.push(ExpertFrame { frame, cells, depths });
         if decision.action == Action::Stop || env.end().is_some() {
             break;
         }
