@@ -18,6 +18,7 @@ use etclip::{leaderboard, loader, merge, policy};
 
 fn main() -> ExitCode {
     pin_thread_count();
+    keep_freed_memory();
     match run(Cli::parse()) {
         Ok(code) => code,
         Err(e) => {
@@ -34,6 +35,18 @@ fn main() -> ExitCode {
 fn pin_thread_count() {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         std::env::set_var("RAYON_NUM_THREADS", candle_core::utils::get_num_threads().to_string());
+    }
+}
+
+/// glibc returns every freed block of 128 KiB or more to the kernel (mmap), so each training step's tensors
+/// come back as fresh pages that the kernel faults in and zeroes: at E.T.'s width that was a fifth of a
+/// step's CPU time. Serving all blocks from the heap and never trimming it keeps them for reuse; the peak
+/// resident set stays what it was.
+fn keep_freed_memory() {
+    // SAFETY: mallopt only changes allocator settings; called before any other thread exists.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_MAX, 0);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
     }
 }
 
