@@ -7,11 +7,13 @@
 //! (`fused`), seeded variable init, and an [`AdamW`] whose moments can be checkpointed so that a resumed
 //! run continues exactly.
 
+use std::cell::RefCell;
 use std::collections::HashMap;
 use std::path::Path;
 
-use candle_core::{backprop::GradStore, DType, Device, Result, Tensor, Var};
+use candle_core::{backprop::GradStore, CpuStorage, DType, Device, Layout, Result, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
+use rayon::prelude::*;
 
 mod fused;
 pub use fused::{affine_relu, AttnMask};
@@ -251,22 +253,20 @@ impl AdamW {
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
         self.step_t += 1;
         let (b1, b2) = (self.beta1, self.beta2);
-        let scale_m = (1.0 / (1.0 - b1.powi(self.step_t as i32))) as f32;
-        let scale_v = (1.0 / (1.0 - b2.powi(self.step_t as i32))) as f32;
-        let (b1, b2, eps, lr) = (b1 as f32, b2 as f32, self.eps as f32, self.lr as f32);
-        let decay = (1.0 - self.lr * self.weight_decay) as f32;
-        for Moments { var, m, v, .. } in self.vars.iter_mut() {
-            let Some(g) = grads.get(var.as_tensor()) else { continue };
-            let (g, w) = (g.flatten_all()?.to_vec1::<f32>()?, var.flatten_all()?.to_vec1::<f32>()?);
-            let mut next = Vec::with_capacity(w.len());
-            for (((w, g), m), v) in w.iter().zip(&g).zip(m.iter_mut()).zip(v.iter_mut()) {
-                *m = b1 * *m + (1.0 - b1) * g;
-                *v = b2 * *v + (1.0 - b2) * g * g;
-                next.push(w * decay - lr * (*m * scale_m) / ((*v * scale_v).sqrt() + eps));
-            }
-            var.set(&Tensor::from_vec(next, var.shape(), var.device())?)?;
-        }
-        Ok(())
+        let update = Update {
+            scale_m: (1.0 / (1.0 - b1.powi(self.step_t as i32))) as f32,
+            scale_v: (1.0 / (1.0 - b2.powi(self.step_t as i32))) as f32,
+            b1: b1 as f32,
+            b2: b2 as f32,
+            eps: self.eps as f32,
+            lr: self.lr as f32,
+            decay: (1.0 - self.lr * self.weight_decay) as f32,
+        };
+        // Every element is updated on its own, so the variables (and chunks of each) can go in parallel.
+        self.vars.par_iter_mut().try_for_each(|Moments { var, m, v, .. }| {
+            let Some(g) = grads.get(var.as_tensor()) else { return Ok(()) };
+            var.as_tensor().inplace_op2(&g.contiguous()?, &UpdateOp { update, moments: RefCell::new((m, v)) })
+        })
     }
 
     /// Save moments and the step counter (safetensors).
@@ -295,6 +295,60 @@ impl AdamW {
             }
         }
         self.step_t = get("step_t")?.to_vec1::<u32>()?[0] as usize;
+        Ok(())
+    }
+}
+
+/// AdamW's per-step constants.
+#[derive(Clone, Copy)]
+struct Update {
+    scale_m: f32,
+    scale_v: f32,
+    b1: f32,
+    b2: f32,
+    eps: f32,
+    lr: f32,
+    decay: f32,
+}
+
+impl Update {
+    fn apply(&self, w: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+        let Self { scale_m, scale_v, b1, b2, eps, lr, decay } = *self;
+        for (((w, g), m), v) in w.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+            *m = b1 * *m + (1.0 - b1) * g;
+            *v = b2 * *v + (1.0 - b2) * g * g;
+            *w = *w * decay - lr * (*m * scale_m) / ((*v * scale_v).sqrt() + eps);
+        }
+    }
+}
+
+/// One variable's AdamW update, in place on its storage (the gradient is the second operand).
+struct UpdateOp<'a> {
+    update: Update,
+    moments: RefCell<(&'a mut Vec<f32>, &'a mut Vec<f32>)>,
+}
+
+impl candle_core::InplaceOp2 for UpdateOp<'_> {
+    fn name(&self) -> &'static str {
+        "etclip-adamw"
+    }
+
+    fn cpu_fwd(&self, w: &mut CpuStorage, wl: &Layout, g: &CpuStorage, gl: &Layout) -> Result<()> {
+        let (CpuStorage::F32(w), Some((w0, w1)), Some((g0, g1))) = (w, wl.contiguous_offsets(), gl.contiguous_offsets()) else {
+            candle_core::bail!("AdamW: a variable that is not contiguous f32, or a non-contiguous gradient")
+        };
+        let (w, g) = (&mut w[w0..w1], &g.as_slice::<f32>()?[g0..g1]);
+        let (m, v) = &mut *self.moments.borrow_mut();
+        if g.len() != w.len() || m.len() != w.len() {
+            candle_core::bail!("AdamW: {} weights, {} gradients, {} moments", w.len(), g.len(), m.len());
+        }
+        const CHUNK: usize = 1 << 14;
+        let update = self.update;
+        w.par_chunks_mut(CHUNK)
+            .zip(g.par_chunks(CHUNK))
+            .zip(m.par_chunks_mut(CHUNK))
+            .zip(v.par_chunks_mut(CHUNK))
+            .for_each(|(((w, g), m), v)| update.apply(w, g, m, v));
         Ok(())
     }
 }
