@@ -20,6 +20,53 @@ fn parallelism() -> Parallelism {
     }
 }
 
+/// Whether a kernel may split its work over rayon's threads.
+fn threaded() -> bool {
+    candle_core::utils::get_num_threads() > 1
+}
+
+/// Run `f(first_row, block)` on `out` cut into blocks of whole rows of width `d` (about 16K elements each), in
+/// parallel when several threads are allowed.
+fn rows_mut(out: &mut [f32], d: usize, f: impl Fn(usize, &mut [f32]) + Sync + Send) {
+    let rows = ((1 << 14) / d.max(1)).max(1);
+    if threaded() {
+        out.par_chunks_mut(rows * d).enumerate().for_each(|(i, block)| f(i * rows, block));
+    } else {
+        out.chunks_mut(rows * d).enumerate().for_each(|(i, block)| f(i * rows, block));
+    }
+}
+
+/// `f` of each row of `x` (width `d`), in order, in parallel when several threads are allowed.
+fn map_rows<T: Send>(x: &[f32], d: usize, f: impl Fn(&[f32]) -> T + Sync + Send) -> Vec<T> {
+    if threaded() {
+        x.par_chunks_exact(d).map(f).collect()
+    } else {
+        x.chunks_exact(d).map(f).collect()
+    }
+}
+
+/// N per-column sums over all rows, `cols` long each: `f(columns)` returns the sums for one block of
+/// columns. Blocks run in parallel when several threads are allowed; each column still adds its rows in
+/// order, so the sums are the same whatever the thread count.
+fn column_blocks<const N: usize>(
+    cols: usize,
+    f: impl Fn(std::ops::Range<usize>) -> [Vec<f32>; N] + Sync + Send,
+) -> [Vec<f32>; N] {
+    let threads = candle_core::utils::get_num_threads();
+    let width = if threads > 1 { cols.div_ceil(4 * threads).next_multiple_of(16) } else { cols.max(1) };
+    let blocks: Vec<_> = (0..cols).step_by(width).map(|c| c..(c + width).min(cols)).collect();
+    let parts: Vec<[Vec<f32>; N]> =
+        if threads > 1 { blocks.into_par_iter().map(&f).collect() } else { blocks.into_iter().map(&f).collect() };
+    std::array::from_fn(|i| parts.iter().flat_map(|p| p[i].iter().copied()).collect())
+}
+
+/// `a[i] * b[i]` for every element, in parallel when several threads are allowed.
+fn products(a: &[f32], b: &[f32]) -> Vec<f32> {
+    let mut out = vec![0f32; a.len()];
+    rows_mut(&mut out, 1, |i, block| block.iter_mut().zip(&a[i..]).zip(&b[i..]).for_each(|((o, a), b)| *o = a * b));
+    out
+}
+
 /// A row-major view: `data[r * rs + c * cs]` is element (r, c).
 #[derive(Clone, Copy)]
 struct Mat<'a> {
@@ -125,12 +172,13 @@ fn grad_if_tracked(t: &Tensor, grad: Vec<f32>) -> Result<Option<Tensor>> {
 
 /// Sum of the rows of an (n, cols) matrix.
 fn column_sums(g: &[f32], cols: usize) -> Vec<f32> {
-    let mut s = vec![0f32; cols];
-    for row in g.chunks_exact(cols) {
-        for (a, &b) in s.iter_mut().zip(row) {
-            *a += b;
+    let [s] = column_blocks(cols, |c| {
+        let mut s = vec![0f32; c.len()];
+        for row in g.chunks_exact(cols) {
+            s.iter_mut().zip(&row[c.clone()]).for_each(|(a, b)| *a += b);
         }
-    }
+        [s]
+    });
     s
 }
 
@@ -214,39 +262,49 @@ impl CustomOp3 for LayerNormOp {
         let (x, w, b) = (slice(x, xl)?, slice(w, wl)?, slice(b, bl)?);
         let d = w.len();
         let mut y = vec![0f32; x.len()];
-        for (xr, yr) in x.chunks_exact(d).zip(y.chunks_exact_mut(d)) {
-            let (mean, rstd) = row_stats(xr, self.eps);
-            for i in 0..d {
-                yr[i] = (xr[i] - mean) * rstd * w[i] + b[i];
+        rows_mut(&mut y, d, |r0, block| {
+            for (xr, yr) in x[r0 * d..].chunks_exact(d).zip(block.chunks_exact_mut(d)) {
+                let (mean, rstd) = row_stats(xr, self.eps);
+                for (((y, x), w), b) in yr.iter_mut().zip(xr).zip(w).zip(b) {
+                    *y = (x - mean) * rstd * w + b;
+                }
             }
-        }
+        });
         Ok((CpuStorage::F32(y), xl.shape().clone()))
     }
 
     fn bwd(&self, x: &Tensor, w: &Tensor, b: &Tensor, _y: &Tensor, g: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let d = w.elem_count();
-        let (mut gx, mut gw, mut gb) = (vec![0f32; x.elem_count()], vec![0f32; d], vec![0f32; d]);
-        read(x, |xs| {
+        let mut gx = vec![0f32; x.elem_count()];
+        let [gw, gb] = read(x, |xs| {
             read(w, |ws| {
                 read(g, |gs| {
-                    let mut xhat = vec![0f32; d];
-                    for ((xr, gr), gxr) in xs.chunks_exact(d).zip(gs.chunks_exact(d)).zip(gx.chunks_exact_mut(d)) {
-                        let (mean, rstd) = row_stats(xr, self.eps);
-                        let (mut sum_gw, mut sum_gwx) = (0f32, 0f32);
-                        for i in 0..d {
-                            xhat[i] = (xr[i] - mean) * rstd;
-                            let gwi = gr[i] * ws[i];
-                            sum_gw += gwi;
-                            sum_gwx += gwi * xhat[i];
-                            gw[i] += gr[i] * xhat[i];
-                            gb[i] += gr[i];
+                    let stats = map_rows(xs, d, |xr| row_stats(xr, self.eps));
+                    rows_mut(&mut gx, d, |r0, block| {
+                        let rows = xs[r0 * d..].chunks_exact(d).zip(gs[r0 * d..].chunks_exact(d)).zip(&stats[r0..]);
+                        for (((xr, gr), &(mean, rstd)), gxr) in rows.zip(block.chunks_exact_mut(d)) {
+                            let (mut sum_gw, mut sum_gwx) = (0f32, 0f32);
+                            for ((x, g), w) in xr.iter().zip(gr).zip(ws) {
+                                let gwi = g * w;
+                                sum_gw += gwi;
+                                sum_gwx += gwi * ((x - mean) * rstd);
+                            }
+                            let (m1, m2) = (sum_gw / d as f32, sum_gwx / d as f32);
+                            for (((gx, x), g), w) in gxr.iter_mut().zip(xr).zip(gr).zip(ws) {
+                                *gx = rstd * (g * w - m1 - ((x - mean) * rstd) * m2);
+                            }
                         }
-                        let (m1, m2) = (sum_gw / d as f32, sum_gwx / d as f32);
-                        for i in 0..d {
-                            gxr[i] = rstd * (gr[i] * ws[i] - m1 - xhat[i] * m2);
+                    });
+                    Ok(column_blocks(d, |c| {
+                        let (mut gw, mut gb) = (vec![0f32; c.len()], vec![0f32; c.len()]);
+                        for ((xr, gr), &(mean, rstd)) in xs.chunks_exact(d).zip(gs.chunks_exact(d)).zip(&stats) {
+                            for (((gw, gb), x), g) in gw.iter_mut().zip(gb.iter_mut()).zip(&xr[c.clone()]).zip(&gr[c.clone()]) {
+                                *gw += g * ((x - mean) * rstd);
+                                *gb += g;
+                            }
                         }
-                    }
-                    Ok(())
+                        [gw, gb]
+                    }))
                 })
             })
         })?;
@@ -274,31 +332,42 @@ impl CustomOp3 for AffineReluOp {
     fn cpu_fwd(&self, x: &CpuStorage, xl: &Layout, w: &CpuStorage, wl: &Layout, b: &CpuStorage, bl: &Layout) -> Result<(CpuStorage, Shape)> {
         let (x, w, b) = (slice(x, xl)?, slice(w, wl)?, slice(b, bl)?);
         let d = w.len();
-        let mut y = Vec::with_capacity(x.len());
-        for row in x.chunks_exact(d) {
-            y.extend(row.iter().zip(w).zip(b).map(|((x, w), b)| (x * w + b).max(0.0)));
-        }
+        let mut y = vec![0f32; x.len()];
+        rows_mut(&mut y, d, |r0, block| {
+            for (yr, xr) in block.chunks_exact_mut(d).zip(x[r0 * d..].chunks_exact(d)) {
+                yr.iter_mut().zip(xr).zip(w).zip(b).for_each(|(((y, x), w), b)| *y = (x * w + b).max(0.0));
+            }
+        });
         Ok((CpuStorage::F32(y), xl.shape().clone()))
     }
 
     fn bwd(&self, x: &Tensor, w: &Tensor, b: &Tensor, y: &Tensor, g: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let d = w.elem_count();
-        let (mut gx, mut gw, mut gb) = (vec![0f32; x.elem_count()], vec![0f32; d], vec![0f32; d]);
-        read(x, |xs| {
+        let mut gx = vec![0f32; x.elem_count()];
+        // ReLU passes the gradient where its output is positive
+        let relu = |y: f32, g: f32| if y > 0.0 { g } else { 0.0 };
+        let [gw, gb] = read(x, |xs| {
             read(w, |ws| {
                 read(y, |ys| {
                     read(g, |gs| {
-                        let rows = xs.chunks_exact(d).zip(ys.chunks_exact(d)).zip(gs.chunks_exact(d)).zip(gx.chunks_exact_mut(d));
-                        for (((xr, yr), gr), gxr) in rows {
-                            for i in 0..d {
-                                // ReLU passes the gradient where its output is positive
-                                let gi = if yr[i] > 0.0 { gr[i] } else { 0.0 };
-                                gxr[i] = gi * ws[i];
-                                gw[i] += gi * xr[i];
-                                gb[i] += gi;
+                        rows_mut(&mut gx, d, |r0, block| {
+                            let rows = ys[r0 * d..].chunks_exact(d).zip(gs[r0 * d..].chunks_exact(d));
+                            for (gxr, (yr, gr)) in block.chunks_exact_mut(d).zip(rows) {
+                                gxr.iter_mut().zip(yr).zip(gr).zip(ws).for_each(|(((gx, &y), &g), w)| *gx = relu(y, g) * w);
                             }
-                        }
-                        Ok(())
+                        });
+                        Ok(column_blocks(d, |c| {
+                            let (mut gw, mut gb) = (vec![0f32; c.len()], vec![0f32; c.len()]);
+                            for ((xr, yr), gr) in xs.chunks_exact(d).zip(ys.chunks_exact(d)).zip(gs.chunks_exact(d)) {
+                                let row = gw.iter_mut().zip(gb.iter_mut()).zip(&xr[c.clone()]).zip(&yr[c.clone()]).zip(&gr[c.clone()]);
+                                for ((((gw, gb), x), &y), &g) in row {
+                                    let gi = relu(y, g);
+                                    *gw += gi * x;
+                                    *gb += gi;
+                                }
+                            }
+                            [gw, gb]
+                        }))
                     })
                 })
             })
@@ -328,13 +397,11 @@ impl CustomOp1 for ScaleOp {
     }
 
     fn cpu_fwd(&self, x: &CpuStorage, xl: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = slice(x, xl)?;
-        let y = x.iter().zip(&self.factors).map(|(a, b)| a * b).collect();
-        Ok((CpuStorage::F32(y), xl.shape().clone()))
+        Ok((CpuStorage::F32(products(slice(x, xl)?, &self.factors)), xl.shape().clone()))
     }
 
     fn bwd(&self, x: &Tensor, _y: &Tensor, g: &Tensor) -> Result<Option<Tensor>> {
-        read(g, |g| tensor(g.iter().zip(&self.factors).map(|(a, b)| a * b).collect(), x.shape()).map(Some))
+        read(g, |g| tensor(products(g, &self.factors), x.shape()).map(Some))
     }
 }
 
