@@ -28,7 +28,10 @@ fn threaded() -> bool {
 /// Run `f(first_row, block)` on `out` cut into blocks of whole rows of width `d` (about 16K elements each), in
 /// parallel when several threads are allowed.
 fn rows_mut(out: &mut [f32], d: usize, f: impl Fn(usize, &mut [f32]) + Sync + Send) {
-    let rows = ((1 << 14) / d.max(1)).max(1);
+    if out.is_empty() || d == 0 {
+        return;
+    }
+    let rows = ((1 << 14) / d).max(1);
     if threaded() {
         out.par_chunks_mut(rows * d).enumerate().for_each(|(i, block)| f(i * rows, block));
     } else {
@@ -197,7 +200,8 @@ impl CustomOp3 for LinearOp {
             bail!("linear: input {:?}, weight {:?}, bias {:?}", xl.dims(), wl.dims(), bl.dims());
         }
         let rows = x.len() / inp;
-        let mut y = b.repeat(rows);
+        let mut y = vec![0f32; rows * out];
+        rows_mut(&mut y, out, |_, block| block.chunks_exact_mut(out).for_each(|r| r.copy_from_slice(b)));
         gemm(&mut y, out, true, Mat::new(x, inp, 1), Mat::new(w, inp, 1).t(), (rows, out, inp), 1.0, parallelism());
         let mut dims = xl.dims().to_vec();
         *dims.last_mut().expect("rank >= 1") = out;
@@ -421,7 +425,11 @@ pub fn scale_elements(x: &Tensor, factors: Vec<f32>) -> Result<Tensor> {
 /// relu(x) * factors in one op: the factors become 0 wherever x <= 0, so the backward is the same product.
 pub fn relu_scale_elements(x: &Tensor, mut factors: Vec<f32>) -> Result<Tensor> {
     read(x, |xs| {
-        factors.iter_mut().zip(xs).filter(|(_, &v)| v <= 0.0).for_each(|(f, _)| *f = 0.0);
+        if xs.len() == factors.len() {
+            rows_mut(&mut factors, 1, |i, block| {
+                block.iter_mut().zip(&xs[i..]).filter(|(_, &v)| v <= 0.0).for_each(|(f, _)| *f = 0.0)
+            });
+        }
         Ok(())
     })?;
     scale_elements(x, factors)
@@ -442,8 +450,8 @@ struct AttentionOp {
     mask: Option<AttnMask>,
     /// Dropout factors on the probabilities, (B, H, S, S).
     dropout: Option<Vec<f32>>,
-    /// Softmax probabilities saved by a training forward for the backward pass.
-    probs: Option<Mutex<Vec<f32>>>,
+    /// Softmax probabilities (S x S per sample and head) saved by a training forward for the backward pass.
+    probs: Option<Mutex<Vec<Vec<f32>>>>,
 }
 
 /// Shapes of one attention call.
@@ -533,17 +541,18 @@ impl CustomOp1 for AttentionOp {
             (o, self.probs.is_some().then_some(p))
         });
         let mut out = vec![0f32; b * s * d];
-        let mut saved = Vec::with_capacity(if self.probs.is_some() { b * h * s * s } else { 0 });
-        for (i, (o, p)) in heads.into_iter().enumerate() {
-            let (bi, hi) = (i / h, i % h);
-            for r in 0..s {
-                let dst = (bi * s + r) * d + hi * dh;
-                out[dst..dst + dh].copy_from_slice(&o[r * dh..(r + 1) * dh]);
+        rows_mut(&mut out, s * d, |b0, block| {
+            for (bi, sample) in (b0..).zip(block.chunks_exact_mut(s * d)) {
+                for hi in 0..h {
+                    let o = &heads[bi * h + hi].0;
+                    for r in 0..s {
+                        sample[r * d + hi * dh..][..dh].copy_from_slice(&o[r * dh..][..dh]);
+                    }
+                }
             }
-            saved.extend(p.unwrap_or_default());
-        }
+        });
         if let Some(store) = &self.probs {
-            *store.lock().expect("attention probabilities lock") = saved;
+            *store.lock().expect("attention probabilities lock") = heads.into_iter().filter_map(|(_, p)| p).collect();
         }
         Ok((CpuStorage::F32(out), (b, s, d).into()))
     }
@@ -560,7 +569,7 @@ impl CustomOp1 for AttentionOp {
             read(g, |g| {
                 Ok(per_head(dm, |bi, hi| {
                     let bh = bi * h + hi;
-                    let p = &probs[bh * s * s..(bh + 1) * s * s];
+                    let p = &probs[bh];
                     let pd = self.dropped(p, dm, bh);
                     let base = &qkv[bi * s * 3 * d..(bi + 1) * s * 3 * d];
                     let q = Mat::new(&base[hi * dh..], 3 * d, 1);
@@ -584,15 +593,17 @@ impl CustomOp1 for AttentionOp {
             })
         })?;
         let mut gqkv = vec![0f32; b * s * 3 * d];
-        for (i, parts) in grads.into_iter().enumerate() {
-            let (bi, hi) = (i / h, i % h);
-            for (j, part) in parts.iter().enumerate() {
-                for r in 0..s {
-                    let dst = (bi * s + r) * 3 * d + j * d + hi * dh;
-                    gqkv[dst..dst + dh].copy_from_slice(&part[r * dh..(r + 1) * dh]);
+        rows_mut(&mut gqkv, s * 3 * d, |b0, block| {
+            for (bi, sample) in (b0..).zip(block.chunks_exact_mut(s * 3 * d)) {
+                for hi in 0..h {
+                    for (j, part) in grads[bi * h + hi].iter().enumerate() {
+                        for r in 0..s {
+                            sample[r * 3 * d + j * d + hi * dh..][..dh].copy_from_slice(&part[r * dh..][..dh]);
+                        }
+                    }
                 }
             }
-        }
+        });
         tensor(gqkv, (b, s, 3 * d)).map(Some)
     }
 }
