@@ -6,32 +6,21 @@
 use std::io::{BufRead, BufReader, Write};
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
 use std::time::Duration;
 
 use base64::Engine;
 use serde_json::Value;
 
+#[path = "support/cli.rs"]
+mod cli;
 #[path = "support/remote_server.rs"]
 mod remote_server;
+use cli::etclip;
 use remote_server::Server;
 
-const REPO: &str = env!("CARGO_MANIFEST_DIR");
 const SCRIPTED: &str = "py:examples.agents.scripted:ScriptedAgent";
 const EPISODES: &str = "6";
 
-fn etclip(args: &[&str], stdin: &str) -> Output {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_etclip"))
-        .args(args)
-        .current_dir(REPO)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child.stdin.take().unwrap().write_all(stdin.as_bytes()).unwrap();
-    child.wait_with_output().unwrap()
-}
 
 fn temp_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("etclip-agents-{name}-{}", std::process::id()));

@@ -5,9 +5,8 @@
 //! Episodes: the embedded `episodes/` when it has any, else ALFRED valid_seen (ALFRED_ROOT or
 //! ../shared/alfred); skips with a plain message when neither is there.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 
 use etclip::agent::{self, Policy};
 use etclip::debug::command::parse;
@@ -20,6 +19,9 @@ use etclip::loader::{self, default_alfred_root, Source};
 use etclip::policy::{self, PolicySpec};
 use etclip::sim::{Backend, PySim, SimConfig};
 use etclip::trace::Trace;
+
+#[path = "support/cli.rs"]
+mod cli;
 
 const REPO: &str = env!("CARGO_MANIFEST_DIR");
 /// A valid_seen episode (121 expert steps, a heat task with slicing) used when no embedded episodes exist.
@@ -70,15 +72,7 @@ fn run(s: &mut Stepper<'_, PySim>, line: &str) -> String {
 }
 
 fn etclip(args: &[&str], stdin: &str) -> String {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_etclip"))
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child.stdin.take().unwrap().write_all(stdin.as_bytes()).unwrap();
-    let out = child.wait_with_output().unwrap();
+    let out = cli::etclip(args, stdin);
     let text = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(out.status.success(), "etclip {args:?} failed:\n{text}\n{}", String::from_utf8_lossy(&out.stderr));
     text

@@ -22,7 +22,7 @@ use crate::tokenize::WordVocab;
 use crate::train::clip_loss::EtClip;
 use crate::train::data::{collate, DataError, FeatureStore, Sample};
 use crate::train::failed_moves;
-use crate::train::loss::{action_hits, losses};
+use crate::train::loss::{action_hits, first_move_hits, losses, object_hits};
 use crate::vision::BackboneConfig;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -93,6 +93,17 @@ pub struct ValidReport {
     pub object_loss: f32,
     /// Share of real steps whose argmax action is the expert's.
     pub action_accuracy: f32,
+    /// Share of the expert's interaction steps whose argmax object class (None aside) is the expert's
+    /// (None where the split has none, or the report predates it).
+    #[serde(default)]
+    pub object_accuracy: Option<f32>,
+    /// Share of samples whose argmax action at the expert's first move (MoveAhead or a rotation) is the expert's.
+    #[serde(default)]
+    pub first_move_accuracy: Option<f32>,
+}
+
+fn shown(share: Option<f32>) -> String {
+    share.map_or("-".into(), |x| format!("{x:.3}"))
 }
 
 /// One epoch's batches (sample indices). Samples are drawn uniformly with replacement as E.T. does; each
@@ -150,7 +161,9 @@ fn write_log(out_dir: &Path, epochs: usize) -> Result<(), CheckpointError> {
 /// Teacher-forced metrics over a dataset in eval mode (no dropout).
 pub fn validate(model: &EpisodicTransformer, data: &Dataset, batch_size: usize, limit: usize) -> Result<ValidReport, TrainError> {
     let n = if limit == 0 { data.samples.len() } else { limit.min(data.samples.len()) };
-    let (mut sums, mut batches, mut hits, mut steps) = ([0f32; 3], 0usize, 0f32, 0f32);
+    let (mut sums, mut batches) = ([0f32; 3], 0usize);
+    // (hits, counted) of actions, objects and first moves.
+    let mut counts = [(0f32, 0f32); 3];
     for chunk in data.samples[..n].chunks(batch_size) {
         let refs: Vec<&Sample> = chunk.iter().collect();
         let (batch, targets) = collate(&refs, &data.features)?;
@@ -159,17 +172,21 @@ pub fn validate(model: &EpisodicTransformer, data: &Dataset, batch_size: usize, 
         for (sum, part) in sums.iter_mut().zip([l.total.to_scalar::<f32>()?, l.action, l.object]) {
             *sum += part;
         }
-        let (h, s) = action_hits(&out, &targets)?;
-        (hits, steps) = (hits + h, steps + s);
+        for (c, (h, n)) in counts.iter_mut().zip([action_hits(&out, &targets)?, object_hits(&out, &targets)?, first_move_hits(&out, &targets)?]) {
+            *c = (c.0 + h, c.1 + n);
+        }
         batches += 1;
     }
     let mean = |x: f32| if batches == 0 { f32::NAN } else { x / batches as f32 };
+    let share = |(hits, n): (f32, f32)| (n > 0.0).then(|| hits / n);
     Ok(ValidReport {
         split: data.name.clone(),
         loss: mean(sums[0]),
         action_loss: mean(sums[1]),
         object_loss: mean(sums[2]),
-        action_accuracy: if steps == 0.0 { f32::NAN } else { hits / steps },
+        action_accuracy: share(counts[0]).unwrap_or(f32::NAN),
+        object_accuracy: share(counts[1]),
+        first_move_accuracy: share(counts[2]),
     })
 }
 
@@ -277,7 +294,16 @@ pub fn train(run: &Run, train: &Dataset, valid: &[Dataset]) -> Result<Vec<EpochR
             let valid: Vec<String> = report
                 .valid
                 .iter()
-                .map(|v| format!("{} {:.4} (act {:.3} obj {:.3}, action acc {:.3})", v.split, v.loss, v.action_loss, v.object_loss, v.action_accuracy))
+                .map(|v| format!(
+                    "{} {:.4} (act {:.3} obj {:.3}; accuracy: action {:.3}, object {}, first move {})",
+                    v.split,
+                    v.loss,
+                    v.action_loss,
+                    v.object_loss,
+                    v.action_accuracy,
+                    shown(v.object_accuracy),
+                    shown(v.first_move_accuracy)
+                ))
                 .collect();
             eprintln!(
                 "epoch {}: train loss {:.4}, {:.1} samples/s, valid: {}",
