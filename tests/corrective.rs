@@ -166,7 +166,24 @@ fn rollouts_round_trip_through_their_files_and_a_resumed_fill_adds_nothing() {
         let want: Vec<f32> = s.supervised.iter().map(|&on| on as u8 as f32).collect();
         assert_eq!(&row[..s.steps()], &want[..]);
     }
+
+    // a second folder of the same trajectories (another seed, as DAgger's beside DART's) keeps its own features
+    let other = temp_dir("corrective-fill-other");
+    let manifest = Manifest { seed: 4, ..manifest };
+    fill(&mut env, &bb, &episodes, &other, &manifest, &mut Noise { chance: 0.2 }, &other.join("dropped.tsv"), |_, _| {}).unwrap();
+    let more = store::samples(&other, &annotations, &words, &mut store_).unwrap();
+    assert_eq!(store_.len(), 12);
+    for (s, folder) in samples.iter().map(|s| (s, &dir)).chain(more.iter().map(|s| (s, &other))) {
+        let k: usize = s.id.rsplit('#').next().unwrap().parse().unwrap();
+        let (features, _) = store::load(folder, &store::rollout_key(store::expert_key(&s.traj_key), k)).unwrap();
+        let f32_ = |t: &candle_core::Tensor| t.to_dtype(candle_core::DType::F32).unwrap();
+        let stored = store_.get(&s.traj_key).unwrap();
+        assert_eq!(stored.dims(), features.dims(), "{} reads its own folder's rollout", s.id);
+        let diff = (f32_(stored) - f32_(&features)).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        assert_eq!(diff, 0.0, "{} reads its own folder's rollout", s.id);
+    }
     std::fs::remove_dir_all(&dir).unwrap();
+    std::fs::remove_dir_all(&other).unwrap();
 }
 
 #[test]

@@ -188,15 +188,18 @@ pub fn samples(dir: &Path, episodes: &[Episode], words: &WordVocab, features: &m
     for ep in episodes {
         for k in 0..manifest.per_trajectory {
             let key = rollout_key(&traj_key(ep), k);
+            // Rollout k of a trajectory has one name in every folder (DART's, DAgger's): in the store it
+            // is keyed by its folder too, so folders given to one `train` never read each other's features.
+            let stored = format!("{key}@{}", dir.display());
             if !steps.contains_key(&key) {
                 if !FeatureStore::file_for(dir, &key).exists() {
                     continue;
                 }
                 let (f, s) = load(dir, &key)?;
-                features.insert(&key, &f).map_err(|source| DataError::Tensor { path: FeatureStore::file_for(dir, &key), source })?;
+                features.insert(&stored, &f).map_err(|source| DataError::Tensor { path: FeatureStore::file_for(dir, &key), source })?;
                 steps.insert(key.clone(), s);
             }
-            out.push(sample(ep, k, words.encode(ep), &steps[&key]));
+            out.push(Sample { traj_key: stored, ..sample(ep, k, words.encode(ep), &steps[&key]) });
         }
     }
     Ok(out)
