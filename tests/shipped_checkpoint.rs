@@ -7,6 +7,9 @@ use std::process::Command;
 
 use serde_json::Value;
 
+#[path = "support/cli.rs"]
+mod cli;
+
 const OUTCOME: [&str; 7] = ["id", "status", "success", "completed", "total", "decisions", "end"];
 
 fn repo() -> &'static Path {
@@ -81,5 +84,16 @@ fn shipped_checkpoints_score_what_scores_json_and_the_readme_say() {
             }
             let _ = std::fs::remove_dir_all(&out);
         }
+    }
+}
+
+#[test]
+fn debug_steps_an_embedded_episode_with_each_shipped_checkpoint() {
+    for dir in shipped() {
+        let policy = dir.display().to_string();
+        let out = cli::etclip(&["debug", "pick_heat_then_place_in_recep-Egg-None-CounterTop-5", "--policy", &policy], "step 3\nquit\n");
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{policy}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(text.contains("step 2: ") && text.contains("left at step 3"), "{policy}:\n{text}");
     }
 }

@@ -40,8 +40,14 @@ pub fn label(model: &str) -> String {
         CONTROL => "control (E.T., object loss × (1−α))".into(),
         "random" => "random policy".into(),
         "expert" => "expert".into(),
-        m => format!("ET-CLIP `{m}`"),
+        m if uses_clip(m) => format!("ET-CLIP `{m}`"),
+        m => format!("`{m}`"),
     }
+}
+
+/// Whether a model is an ET-CLIP variant with a CLIP term (a run of another recipe, `et-dagger` say, is not).
+fn uses_clip(model: &str) -> bool {
+    crate::train::clip_loss::Variant::ALL.iter().any(|v| v.name() == model && model != CONTROL)
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -742,7 +748,7 @@ fn verdict(r: &Report) -> String {
         if row.seeds.len() < 3 || base.seeds.len() < 3 {
             line += " Fewer than 3 seeds per model: the seed-to-seed spread is barely measured.";
         }
-        if row.model != CONTROL {
+        if uses_clip(&row.model) {
             if let Some(c) = sp.test(&row.model, CONTROL, Subset::All, Metric::Gc) {
                 line += &format!(
                     " Against `control` (E.T.'s object loss reweighted, no CLIP) GC {:+.1} [{:+.1}, {:+.1}] ({}): {}.",
@@ -826,5 +832,15 @@ mod tests {
         assert!(r.charts()[0].1.starts_with("<svg"));
         let dup = build(&Inputs { runs: vec![run("et", 1, &weak), run("et", 1, &weak)], subsets: None, notes: vec![], bootstrap_seed: 5 });
         assert!(dup.unwrap_err().to_string().contains("both hold model et seed 1"));
+    }
+
+    #[test]
+    fn only_clip_variants_are_called_et_clip() {
+        assert_eq!(label("shared"), "ET-CLIP `shared`");
+        assert_eq!(label("et-dagger"), "`et-dagger`");
+        let same: Vec<(usize, usize)> = (0..60).map(|i| (i % 2, 1)).collect();
+        let runs = vec![run("et", 1, &same), run("control", 1, &same), run("et-dagger", 1, &same)];
+        let r = build(&Inputs { runs, subsets: None, notes: vec![], bootstrap_seed: 5 }).unwrap();
+        assert!(!r.verdict.contains("CLIP term") && !r.verdict.contains("ET-CLIP"), "{}", r.verdict);
     }
 }
