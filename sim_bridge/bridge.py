@@ -36,6 +36,11 @@ def make_controller(backend, width, height, alfred_root=None):
     return controller
 
 
+def _metadata_json(metadata):
+    # Compact and without the cycle check (metadata is a tree): about a fifth less time on a 50-80 KB event.
+    return json.dumps(metadata, separators=(",", ":"), check_circular=False)
+
+
 class Bridge:
     def __init__(self, backend, width=300, height=300, alfred_root=None):
         self.controller = make_controller(backend, width, height, alfred_root)
@@ -44,11 +49,11 @@ class Bridge:
 
     def reset(self, scene):
         self.event = self.controller.reset(scene)
-        return json.dumps(self.event.metadata)
+        return _metadata_json(self.event.metadata)
 
     def step(self, action_json):
         self.event = self.controller.step(json.loads(action_json))
-        return json.dumps(self.event.metadata)
+        return _metadata_json(self.event.metadata)
 
     def frame(self):
         return np.ascontiguousarray(self.event.frame, dtype=np.uint8).tobytes()
