@@ -47,7 +47,7 @@ pub fn label(model: &str) -> String {
 
 /// Whether a model is an ET-CLIP variant with a CLIP term (a run of another recipe, `et-dagger` say, is not).
 fn uses_clip(model: &str) -> bool {
-    crate::train::clip_loss::Variant::ALL.iter().any(|v| v.name() == model && model != CONTROL)
+    crate::train::clip_loss::Variant::ALL.iter().any(|v| v.name() == model && v.uses_clip())
 }
 
 #[derive(Debug, Clone, Serialize)]

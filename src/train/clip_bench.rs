@@ -102,7 +102,7 @@ pub fn run(b: &ClipBench) -> Result<()> {
         let objective = match variant {
             None => None,
             Some(v) => {
-                let folder = (v != Variant::Control).then(|| tiny_clip(3)).transpose()?;
+                let folder = v.uses_clip().then(|| tiny_clip(3)).transpose()?;
                 let mut o = EtClip::new(Settings { variant: v, alpha: 0.5, clip: None }, folder, cfg.d_model, 1).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
                 o.set_frames(frames());
                 vars.extend(o.vars());

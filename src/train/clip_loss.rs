@@ -63,6 +63,11 @@ impl Variant {
         }
     }
 
+    /// Whether the variant has a CLIP term at all (`control` is E.T. with its object loss reweighted).
+    pub fn uses_clip(self) -> bool {
+        self != Variant::Control
+    }
+
     /// Whether CLIP sees frames (and so needs the interaction-frame cache).
     pub fn needs_frames(self) -> bool {
         matches!(self, Variant::Paper | Variant::Distill)
@@ -108,7 +113,7 @@ impl EtClip {
     /// `folder`: the CLIP (all variants but `control`); `d_model`: E.T.'s width; `seed` initialises `proj`.
     pub fn new(settings: Settings, folder: Option<ClipFolder>, d_model: usize, seed: u64) -> std::result::Result<Self, crate::clip::ClipError> {
         let Some(folder) = folder else {
-            if settings.variant != Variant::Control {
+            if settings.variant.uses_clip() {
                 return Err(candle_core::Error::Msg(format!("ET-CLIP variant {} needs a CLIP folder", settings.variant.name())).into());
             }
             return Ok(Self { settings, clip: None, proj: None, prompts: vec![], frozen: None, frames: None });
@@ -123,7 +128,7 @@ impl EtClip {
             let text = l2_normalize(&folder.model.text_features(&prompts, &Mode::Eval)?)?.detach();
             frozen = Some((text, folder.model.scale()?.detach()));
         }
-        let clip = (settings.variant != Variant::Control).then_some((folder.model, folder.vars));
+        let clip = settings.variant.uses_clip().then_some((folder.model, folder.vars));
         Ok(Self { settings, clip, proj, prompts, frozen, frames: None })
     }
 
@@ -156,7 +161,7 @@ impl EtClip {
     /// L_CLIP(obj) for a batch (a scalar; 0 for `control` and for batches without interactions).
     pub fn aux_loss(&self, out: &Outputs, tg: &Targets, samples: &[&Sample], rng: &mut Rng) -> Result<Tensor> {
         let zero = || Tensor::zeros((), out.object.dtype(), out.object.device());
-        if self.settings.variant == Variant::Control || tg.object_pos.dim(0)? == 0 {
+        if !self.settings.variant.uses_clip() || tg.object_pos.dim(0)? == 0 {
             return zero();
         }
         let mode = Mode::Train(rng);
