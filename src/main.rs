@@ -162,7 +162,7 @@ fn eval_cmd(s: &EvalSettings, quiet: bool) -> Result<ExitCode> {
     let env = serde_json::to_value(&s.env)?;
     if let Some(r) = prior
         .iter()
-        .find(|r| r.env != env || r.policy != s.policy.name() || r.subgoal_trials.is_some() != s.subgoals.is_some())
+        .find(|r| r.env != env || !s.policy.ran_as(&r.policy) || r.subgoal_trials.is_some() != s.subgoals.is_some())
     {
         bail!(
             "--resume: {} ran {} with settings {} (this run: {} with {env})",

@@ -6,10 +6,15 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn etclip(args: &[&str]) -> String {
+/// Whether `etclip ARGS` succeeded, and what it printed.
+fn run(args: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_etclip")).args(args).env("RAYON_NUM_THREADS", "1").output().unwrap();
-    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    assert!(out.status.success(), "etclip {}:\n{text}", args.join(" "));
+    (out.status.success(), format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr)))
+}
+
+fn etclip(args: &[&str]) -> String {
+    let (ok, text) = run(args);
+    assert!(ok, "etclip {}:\n{text}", args.join(" "));
     text
 }
 
@@ -57,6 +62,22 @@ fn each_variant_trains_and_eval_never_reads_clip() {
         let ck = etclip::policy::checkpoint::load(Path::new(&run)).unwrap();
         assert_eq!(ck.manifest.epoch, 1, "{variant}");
         assert_eq!(ck.dir.join(etclip::train::clip_loss::AUX_FILE).exists(), variant != "control", "{variant}");
+    }
+
+    // A resumed run keeps its objective: `shared` does not go on as `control`, nor `control` as E.T.
+    let run_shared = path("run-shared");
+    let run_control = path("run-control");
+    let resume = |dir: &str, objective: &[&str]| {
+        let mut args = vec![
+            "train", "--episodes", eps, "--split", "episodes", "--valid", "", "--vision", &vision, "--out", dir, "--cached-only",
+            "--epochs", "2", "--epoch-length", "4", "--batch-size", "2", "--resume", "--quiet",
+        ];
+        args.extend(objective);
+        run(&args)
+    };
+    for (dir, objective, found) in [(&run_shared, &["--clip-variant", "control"][..], "shared (alpha 0.5)"), (&run_control, &[][..], "control (alpha 0.5)")] {
+        let (ok, text) = resume(dir, objective);
+        assert!(!ok && text.contains("etclip.json") && text.contains(found), "{text}");
     }
 
     // with corrective rollouts, CLIP sees their expert's interaction frames

@@ -168,6 +168,15 @@ fn checkpoint_round_trip_is_bit_exact_and_mismatches_are_named() {
         Err(TrainError::Checkpoint(CheckpointError::Config { field, .. })) => assert_eq!(field, "d_model"),
         other => panic!("expected a config mismatch, got {:?}", other.err()),
     }
+    // ... and with another seed, too: it would go on from this seed's weights.
+    let mut reseeded = run_in(&dir, &w, &bb, true);
+    reseeded.options.seed = 7;
+    match train(&reseeded, &synthetic(4, 5, &cfg), &[]) {
+        Err(TrainError::Checkpoint(CheckpointError::Config { field, found, expected, .. })) => {
+            assert_eq!((field.as_str(), found.as_str(), expected.as_str()), ("seed", "1", "7"))
+        }
+        other => panic!("expected a seed mismatch, got {:?}", other.err()),
+    }
 
     // A checkpoint built for another action vocabulary is refused with the field named.
     let cfg_path = ck.dir.join(checkpoint::CONFIG_FILE);

@@ -123,5 +123,29 @@ fn tiny_preset_runs_end_to_end_resumes_and_reports() {
     let md2 = std::fs::read_to_string(rebuilt.join("report.md")).unwrap();
     let tables = |s: &str| s[..s.find("## Runs").unwrap()].to_string();
     assert_eq!(tables(&md2), tables(&md));
+
+    // Another experiment takes up this one's backbone and rollouts, and a training run moved into it (linked
+    // from where it was): it trains and evaluates nothing that is already done.
+    let (out2, results2) = (tmp.join("work2"), tmp.join("results2"));
+    let (moved, old) = (out2.join("train/et-s1"), out.join("train/et-s1"));
+    std::fs::create_dir_all(out2.join("train")).unwrap();
+    std::fs::rename(&old, &moved).unwrap();
+    std::fs::remove_file(moved.join("stage.json")).unwrap();
+    std::os::unix::fs::symlink(&moved, &old).unwrap();
+    let evals = |o: &Path| o.join("eval/valid_unseen/et-s1");
+    std::fs::create_dir_all(evals(&out2)).unwrap();
+    std::fs::copy(evals(&out).join("results.jsonl"), evals(&out2).join("results.jsonl")).unwrap();
+    let (v, c) = (out.join("vision").display().to_string(), out.join("corrective").display().to_string());
+    let log = etclip(&[
+        "experiment", "--preset", &p, "--out", &out2.display().to_string(), "--results", &results2.display().to_string(),
+        "--models", "et", "--vision", &v, "--corrective", &c,
+    ]);
+    let log = String::from_utf8_lossy(&log.stderr);
+    assert!(!out2.join("vision").exists() && !out2.join("corrective").exists(), "{log}");
+    assert!(log.contains(&format!("--vision {v}")) && log.contains(&format!("--corrective {c}")), "{log}");
+    let read = |d: &Path| std::fs::read_to_string(d.join("valid_unseen/et-s1/results.jsonl")).unwrap();
+    assert_eq!(read(&results2), read(&results), "the moved run's evaluation is taken as it was");
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(results2.join("valid_unseen/et-s1/meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["config"]["reused"]["vision"], serde_json::json!(std::fs::canonicalize(&v).unwrap()));
     std::fs::remove_dir_all(&tmp).ok();
 }

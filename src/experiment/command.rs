@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 
-use crate::experiment::driver::{Experiment, SUBSETS_FILE};
+use crate::experiment::driver::{Experiment, Reuse, SUBSETS_FILE};
 use crate::experiment::objects::teacher_forced;
 use crate::experiment::preset::Preset;
 use crate::experiment::report::{self, Inputs};
@@ -56,6 +56,15 @@ pub struct ExperimentArgs {
     /// Print the stages' commands without running them.
     #[arg(long)]
     pub dry_run: bool,
+    /// A `pretrain-vision` folder with cached features (e.g. a recipe's) to use instead of the vision stage.
+    #[arg(long, value_name = "DIR")]
+    pub vision: Option<PathBuf>,
+    /// An `etclip corrective` folder to use instead of the corrective stage.
+    #[arg(long, value_name = "DIR")]
+    pub corrective: Option<PathBuf>,
+    /// A CLIP folder (e.g. from `pretrain-clip`) to use instead of the CLIP stage.
+    #[arg(long, value_name = "DIR")]
+    pub clip: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -195,7 +204,9 @@ pub fn experiment_main(a: &ExperimentArgs) -> Result<()> {
     }
     .map(|r| std::fs::canonicalize(&r).unwrap_or(r));
     let results = a.results.clone().unwrap_or_else(|| crate::args::repo_root().join("docs/results").join(&preset.name));
-    let exp = Experiment { preset, out: a.out.clone(), alfred_root, results, only: a.models.clone(), dry_run: a.dry_run };
+    let absolute = |p: &Option<PathBuf>| p.as_ref().map(|p| std::fs::canonicalize(p).with_context(|| p.display().to_string())).transpose();
+    let reuse = Reuse { vision: absolute(&a.vision)?, corrective: absolute(&a.corrective)?, clip: absolute(&a.clip)? };
+    let exp = Experiment { preset, out: a.out.clone(), alfred_root, results, only: a.models.clone(), dry_run: a.dry_run, reuse };
     let done = exp.run()?;
     eprintln!("experiment: {} stages ran, {} were already done", done.ran.len(), done.skipped.len());
     for (stage, why) in &done.failed {

@@ -13,6 +13,10 @@
 //! command, config, code version) are copied under the results folder (default
 //! `docs/results/<preset>/<split>/<model>-s<seed>/`), so runs made on several machines add up there and
 //! the report is rebuilt from it alone.
+//!
+//! `--vision`, `--corrective` and `--clip` name folders made elsewhere (e.g. by `etclip recipe`) to use in
+//! place of those stages; every meta.json records them. A training run moved into `train/<model>-s<seed>/`
+//! is taken up by `train --resume`, which refuses one of another seed, objective or model config.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -46,6 +50,15 @@ pub struct Experiment {
     pub only: Option<Vec<String>>,
     /// Print the commands, run nothing.
     pub dry_run: bool,
+    pub reuse: Reuse,
+}
+
+/// Stage outputs made elsewhere, used instead of running the stage.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Reuse {
+    pub vision: Option<PathBuf>,
+    pub corrective: Option<PathBuf>,
+    pub clip: Option<PathBuf>,
 }
 
 /// What a run of the driver did.
@@ -146,9 +159,9 @@ impl Experiment {
         if models.is_empty() {
             bail!("no model of preset {} is selected (it has {})", p.name, p.models.iter().map(|m| m.name.as_str()).collect::<Vec<_>>().join(", "));
         }
-        let vision = self.out.join("vision");
+        let vision = self.reuse.vision.clone().unwrap_or_else(|| self.out.join("vision"));
         let trains = models.iter().any(|m| m.policy.is_none() && m.same_weights_as.is_none());
-        if trains {
+        if trains && self.reuse.vision.is_none() {
             let mut args = vec!["pretrain-vision".into(), "--out".into(), vision.display().to_string(), "--split".into(), p.train_split.clone()];
             args.extend(self.data_args());
             args.extend(p.vision.args.iter().cloned());
@@ -157,8 +170,8 @@ impl Experiment {
                 bail!("vision pretraining failed: {:?}", done.failed);
             }
         }
-        let corrective = self.out.join("corrective");
-        if let (Some(stage), true) = (&p.corrective, trains) {
+        let corrective = self.reuse.corrective.clone().unwrap_or_else(|| self.out.join("corrective"));
+        if let (Some(stage), true, None) = (&p.corrective, trains, &self.reuse.corrective) {
             let mut args = vec!["corrective".into(), "--vision".into(), vision.display().to_string(), "--out".into(), corrective.display().to_string()];
             args.extend(["--split".into(), p.train_split.clone()]);
             args.extend(self.data_args());
@@ -168,8 +181,9 @@ impl Experiment {
                 bail!("corrective rollouts failed: {:?}", done.failed);
             }
         }
-        let clip = self.out.join("clip");
+        let clip = self.reuse.clip.clone().unwrap_or_else(|| self.out.join("clip"));
         let clip_ok = match (&p.clip, models.iter().any(|m| m.needs_clip())) {
+            _ if self.reuse.clip.is_some() => true,
             (Some(stage), true) => {
                 let mut args = vec![stage.command.clone().unwrap_or_else(|| "pretrain-clip".into()), "--out".into(), clip.display().to_string()];
                 args.extend(self.data_args());
@@ -187,7 +201,7 @@ impl Experiment {
                     done.failed.push((format!("{}-s{seed}", m.name), "needs the CLIP stage, which did not finish".into()));
                     continue;
                 }
-                self.model_seed(m, seed, &vision, &clip, &mut done)?;
+                self.model_seed(m, seed, &vision, &corrective, &clip, &mut done)?;
             }
         }
         if !self.dry_run {
@@ -243,7 +257,7 @@ impl Experiment {
         Ok(())
     }
 
-    fn model_seed(&self, m: &ModelSpec, seed: u64, vision: &Path, clip: &Path, done: &mut Outcome) -> Result<()> {
+    fn model_seed(&self, m: &ModelSpec, seed: u64, vision: &Path, corrective: &Path, clip: &Path, done: &mut Outcome) -> Result<()> {
         let p = &self.preset;
         let tag = format!("{}-s{seed}", m.name);
         let train_dir = self.out.join("train").join(&tag);
@@ -264,7 +278,7 @@ impl Experiment {
                 args.extend(self.data_args());
                 args.extend(p.train.args.iter().cloned());
                 if p.corrective.is_some() {
-                    args.extend(["--corrective".into(), self.out.join("corrective").display().to_string()]);
+                    args.extend(["--corrective".into(), corrective.display().to_string()]);
                 }
                 args.extend(m.args.iter().map(|a| a.replace("{clip}", &clip.display().to_string())));
                 args.push("-q".into());
@@ -310,6 +324,7 @@ impl Experiment {
                 config: serde_json::json!({
                     "preset": p.name, "model": m, "train": p.train.args, "vision": p.vision.args,
                     "eval_args": p.eval_args, "eval_limit": p.eval_limit, "train_split": p.train_split,
+                    "reused": self.reuse,
                 }),
             };
             std::fs::write(eval_dir.join(META_FILE), serde_json::to_string_pretty(&meta)? + "\n")?;

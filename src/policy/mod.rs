@@ -66,6 +66,16 @@ impl PolicySpec {
             PolicySpec::External(a) => a.name(),
         }
     }
+
+    /// Whether results recorded under `name` came from this policy: the same name, or a checkpoint path
+    /// that resolves to the same folder (a run moved, and linked from where it was).
+    pub fn ran_as(&self, name: &str) -> bool {
+        let same_dir = |p: &std::path::Path| match (std::fs::canonicalize(p), std::fs::canonicalize(name)) {
+            (Ok(a), Ok(b)) => a == b,
+            _ => false,
+        };
+        name == self.name() || matches!(self, PolicySpec::Checkpoint(p) if same_dir(p))
+    }
 }
 
 /// Builds the policy a run asks for.

@@ -428,6 +428,9 @@ pub fn train(a: &TrainArgs) -> Result<()> {
         words.len(),
         a.preset
     );
+    if a.resume && a.out.join(checkpoint::LATEST_FILE).exists() {
+        check_resumed_objective(a)?;
+    }
     let clip = match a.clip_variant {
         Some(variant) => Some(et_clip(a, variant, &model, &train_eps, &train_set, &features.join(&a.split))?),
         None => None,
@@ -454,6 +457,30 @@ pub fn train(a: &TrainArgs) -> Result<()> {
     };
     trainer::train(&run, &train_set, &valid)?;
     eprintln!("checkpoint: {}", checkpoint::resolve(&a.out)?.display());
+    Ok(())
+}
+
+/// A resumed run keeps the objective it started with: `etclip.json` (or its absence, for E.T.) against
+/// `--clip-variant` and `--alpha`.
+fn check_resumed_objective(a: &TrainArgs) -> Result<()> {
+    let path = a.out.join(clip_loss::SETTINGS_FILE);
+    let found = if path.exists() {
+        let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
+        let s: clip_loss::Settings = serde_json::from_str(&text).with_context(|| format!("{}: not an ET-CLIP settings file", path.display()))?;
+        Some((s.variant, s.alpha))
+    } else {
+        None
+    };
+    let asked = a.clip_variant.map(|v| (v, a.alpha));
+    let show = |x: Option<(Variant, f64)>| x.map_or("none (E.T.)".to_string(), |(v, alpha)| format!("{} (alpha {alpha})", v.name()));
+    if found != asked {
+        bail!(
+            "{}: --resume of a run trained with ET-CLIP variant {}, but {} was asked: resume with the same --clip-variant and --alpha, or use another --out",
+            path.display(),
+            show(found),
+            show(asked)
+        );
+    }
     Ok(())
 }
 

@@ -207,6 +207,16 @@ pub fn train(run: &Run, train: &Dataset, valid: &[Dataset]) -> Result<Vec<EpochR
     if run.resume && run.out_dir.join(checkpoint::LATEST_FILE).exists() {
         let ck = checkpoint::load(&run.out_dir)?;
         checkpoint::check_config(&ck.dir.join(checkpoint::CONFIG_FILE), &ck.manifest.model, &run.model)?;
+        // Another seed would go on from this run's weights under the wrong name.
+        if ck.manifest.seed != opts.seed {
+            return Err(CheckpointError::Config {
+                path: ck.dir.join(checkpoint::CONFIG_FILE),
+                field: "seed".into(),
+                found: ck.manifest.seed.to_string(),
+                expected: opts.seed.to_string(),
+            }
+            .into());
+        }
         if ck.words != *run.words {
             return Err(CheckpointError::Vocab {
                 path: ck.dir.join(checkpoint::WORDS_FILE),
