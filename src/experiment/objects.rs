@@ -2,7 +2,7 @@
 //!
 //! - Teacher-forced ([`teacher_forced`]): the policy is fed the expert's frames and actions (as in
 //!   validation during training) and its object head is read at the expert's interaction steps: the
-//!   predicted class (argmax) against the expert's (the objectId's class; the receptacle's for
+//!   predicted class (argmax but None, as the policy decides) against the expert's (the objectId's class; the receptacle's for
 //!   PutObject). Written per episode to `objects.json` in the evaluation folder, so the report can pool
 //!   it per subset and per object class.
 //! - Closed loop: the `interactions` counts of each results line (`eval::Interactions`): interactions
@@ -12,13 +12,13 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use candle_core::D;
 use serde::{Deserialize, Serialize};
 
 use crate::episode::Episode;
 use crate::nn::Mode;
 use crate::policy::checkpoint;
 use crate::train::data::{self, collate, FeatureStore, Sample};
+use crate::train::loss::predicted_objects;
 use crate::vocab::vocab;
 
 pub const OBJECTS_FILE: &str = "objects.json";
@@ -90,10 +90,7 @@ pub fn teacher_forced(ckpt: &Path, features: &Path, split: &str, episodes: &[Epi
         if targets.object_pos.dim(0)? == 0 {
             continue;
         }
-        let o = ck.model.forward(&batch, &mut Mode::Eval)?;
-        let (b, t, c) = o.object.dims3()?;
-        let rows = o.object.reshape((b * t, c))?.index_select(&targets.object_pos, 0)?;
-        let predicted: Vec<u32> = rows.argmax(D::Minus1)?.to_vec1()?;
+        let predicted = predicted_objects(&ck.model.forward(&batch, &mut Mode::Eval)?, &targets)?;
         let mut k = 0;
         for s in chunk {
             let steps = out.episodes.entry(s.id.clone()).or_default();

@@ -33,18 +33,22 @@ pub fn action_hits(out: &Outputs, tg: &Targets) -> Result<(f32, f32)> {
     Ok(((hits * &tg.step_mask)?.sum_all()?.to_scalar()?, tg.step_mask.sum_all()?.to_scalar()?))
 }
 
-/// Teacher-forced object accuracy at the expert's interaction steps: (hits, steps). The argmax skips
-/// class 0 (None), as the policy's decision does.
-pub fn object_hits(out: &Outputs, tg: &Targets) -> Result<(f32, f32)> {
-    let n = tg.object_pos.dim(0)?;
-    if n == 0 {
-        return Ok((0.0, 0.0));
+/// The class the policy names at each of the expert's interaction steps (`Targets::object_pos` order):
+/// the argmax but class 0 (None), as the policy's decision takes it.
+pub fn predicted_objects(out: &Outputs, tg: &Targets) -> Result<Vec<u32>> {
+    if tg.object_pos.dim(0)? == 0 {
+        return Ok(Vec::new());
     }
     let c = out.object.dim(D::Minus1)?;
     let rows = out.object.reshape(((), c))?.index_select(&tg.object_pos, 0)?.narrow(1, 1, c - 1)?;
-    let predicted: Vec<u32> = rows.argmax(D::Minus1)?.to_vec1()?;
-    let hits = predicted.iter().zip(tg.object_cls.to_vec1::<u32>()?).filter(|(p, t)| **p + 1 == *t).count();
-    Ok((hits as f32, n as f32))
+    Ok(rows.argmax(D::Minus1)?.to_vec1::<u32>()?.into_iter().map(|p| p + 1).collect())
+}
+
+/// Teacher-forced object accuracy at the expert's interaction steps: (hits, steps).
+pub fn object_hits(out: &Outputs, tg: &Targets) -> Result<(f32, f32)> {
+    let predicted = predicted_objects(out, tg)?;
+    let hits = predicted.iter().zip(tg.object_cls.to_vec1::<u32>()?).filter(|(p, t)| **p == *t).count();
+    Ok((hits as f32, predicted.len() as f32))
 }
 
 /// Agreement at each sample's first move (MoveAhead or a rotation: ALFRED's expert opens with a look, which
