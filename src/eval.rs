@@ -469,9 +469,28 @@ pub struct Tally {
     pub subgoals: subgoals::SubgoalBreakdown,
     /// Summed over the results that carry one (episodes run in this process).
     pub timing: Timing,
+    /// The share of the totals above that a resumed run found done: not what its wall time was spent on.
+    pub resumed: Work,
+}
+
+/// Episodes, policy decisions and THOR calls.
+#[derive(Debug, Default, Clone, Copy, PartialEq)]
+pub struct Work {
+    pub episodes: usize,
+    pub decisions: usize,
+    pub sim_steps: usize,
 }
 
 impl Tally {
+    /// What the episodes run in this process did.
+    pub fn ran(&self) -> Work {
+        Work {
+            episodes: self.episodes - self.resumed.episodes,
+            decisions: self.decisions - self.resumed.decisions,
+            sim_steps: self.sim_steps - self.resumed.sim_steps,
+        }
+    }
+
     pub fn add(&mut self, r: &EpisodeResult) {
         self.episodes += 1;
         self.decisions += r.decisions;
@@ -508,6 +527,8 @@ pub fn run_eval(
     };
     for r in prior {
         sink.tally.add(r);
+        let w = &mut sink.tally.resumed;
+        (w.episodes, w.decisions, w.sim_steps) = (w.episodes + 1, w.decisions + r.decisions, w.sim_steps + r.sim_steps);
     }
     sink.reporter.on_start(refs.len());
     runner.run(refs, &mut sink)?;

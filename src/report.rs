@@ -175,6 +175,9 @@ pub struct Summary {
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub per_subgoal: crate::eval::subgoals::SubgoalBreakdown,
     pub wall_s: f64,
+    /// Episodes a resumed run found done (in every figure but the rates, which are over this run's work).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub resumed: usize,
     /// Policy decisions per second of wall time.
     pub steps_per_s: f64,
     /// Episodes run per minute of wall time.
@@ -190,9 +193,15 @@ pub struct Summary {
     pub settings: serde_json::Value,
 }
 
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
 impl Summary {
     pub fn new(t: &Tally, wall_s: f64, settings: serde_json::Value) -> Summary {
         let all = &t.breakdown.all;
+        // Rates over what this run did: a resumed run's earlier episodes took none of its wall time.
+        let ran = t.ran();
         let per_s = |n: usize| if wall_s > 0.0 { n as f64 / wall_s } else { 0.0 };
         Summary {
             episodes: t.episodes,
@@ -206,9 +215,10 @@ impl Summary {
             per_task_type: t.breakdown.per_task_type.clone(),
             per_subgoal: t.subgoals.clone(),
             wall_s,
-            steps_per_s: per_s(t.decisions),
-            episodes_per_min: 60.0 * per_s(t.episodes),
-            sim_steps_per_s: per_s(t.sim_steps),
+            resumed: t.resumed.episodes,
+            steps_per_s: per_s(ran.decisions),
+            episodes_per_min: 60.0 * per_s(ran.episodes),
+            sim_steps_per_s: per_s(ran.sim_steps),
             decisions: t.decisions,
             sim_steps: t.sim_steps,
             timing: (t.timing.decisions > 0).then(|| t.timing.report()),
@@ -249,8 +259,9 @@ impl Summary {
         } else {
             s = crate::eval::subgoals::markdown(&self.per_subgoal);
         }
+        let ran = if self.resumed > 0 { format!(" for the {} run now ({} resumed)", self.episodes - self.resumed, self.resumed) } else { String::new() };
         s += &format!(
-            "\n{} episodes, {} errors, {} unscored; wall {:.1} s, {:.1} episodes/min, {:.0} decisions/s, {:.0} THOR calls/s\n",
+            "\n{} episodes, {} errors, {} unscored; wall {:.1} s{ran}, {:.1} episodes/min, {:.0} decisions/s, {:.0} THOR calls/s\n",
             self.episodes, self.errors, self.unscored, self.wall_s, self.episodes_per_min, self.steps_per_s, self.sim_steps_per_s
         );
         if !self.error_list.is_empty() {

@@ -199,6 +199,14 @@ fn killed_run_resumes_to_every_episode_exactly_once() {
         eval(&out, &["--workers", "2", "--resume"]);
         assert_each_episode_once(&out);
     }
+    // Resumed with nothing left: the figures are all the episodes', the rates this run's (none).
+    let out = d.join("run1");
+    eval(&out, &["--workers", "2", "--resume"]);
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let n = read_results(&out).unwrap().len();
+    assert_eq!((s["episodes"].as_u64(), s["resumed"].as_u64(), s["episodes_per_min"].as_f64()), (Some(n as u64), Some(n as u64), Some(0.0)));
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(md.contains(&format!("for the 0 run now ({n} resumed)")), "{md}");
     std::fs::remove_dir_all(&d).unwrap();
 }
 
