@@ -481,6 +481,12 @@ pub struct Work {
     pub sim_steps: usize,
 }
 
+impl Work {
+    fn add(&mut self, r: &EpisodeResult) {
+        (self.episodes, self.decisions, self.sim_steps) = (self.episodes + 1, self.decisions + r.decisions, self.sim_steps + r.sim_steps);
+    }
+}
+
 impl Tally {
     /// What the episodes run in this process did.
     pub fn ran(&self) -> Work {
@@ -527,8 +533,7 @@ pub fn run_eval(
     };
     for r in prior {
         sink.tally.add(r);
-        let w = &mut sink.tally.resumed;
-        (w.episodes, w.decisions, w.sim_steps) = (w.episodes + 1, w.decisions + r.decisions, w.sim_steps + r.sim_steps);
+        sink.tally.resumed.add(r);
     }
     sink.reporter.on_start(refs.len());
     runner.run(refs, &mut sink)?;

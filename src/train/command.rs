@@ -397,6 +397,10 @@ pub fn train(a: &TrainArgs) -> Result<()> {
     if !(0.0..=1.0).contains(&a.failed_moves) {
         bail!("--failed-moves is a chance, between 0 and 1: got {}", a.failed_moves);
     }
+    // Before the data loads (minutes on ALFRED train): a resume of another objective fails at once.
+    if a.resume && a.out.join(checkpoint::LATEST_FILE).exists() {
+        check_resumed_objective(a)?;
+    }
     let (bb_cfg, bb_vm, _) = load_backbone(&a.vision)?;
     let train_eps = a.data.episodes(&a.split, a.limit)?;
     let words = WordVocab::build(&train_eps);
@@ -428,9 +432,6 @@ pub fn train(a: &TrainArgs) -> Result<()> {
         words.len(),
         a.preset
     );
-    if a.resume && a.out.join(checkpoint::LATEST_FILE).exists() {
-        check_resumed_objective(a)?;
-    }
     let clip = match a.clip_variant {
         Some(variant) => Some(et_clip(a, variant, &model, &train_eps, &train_set, &features.join(&a.split))?),
         None => None,
@@ -464,12 +465,9 @@ pub fn train(a: &TrainArgs) -> Result<()> {
 /// `--clip-variant` and `--alpha`.
 fn check_resumed_objective(a: &TrainArgs) -> Result<()> {
     let path = a.out.join(clip_loss::SETTINGS_FILE);
-    let found = if path.exists() {
-        let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
-        let s: clip_loss::Settings = serde_json::from_str(&text).with_context(|| format!("{}: not an ET-CLIP settings file", path.display()))?;
-        Some((s.variant, s.alpha))
-    } else {
-        None
+    let found = match path.exists() {
+        true => checkpoint::read_json::<clip_loss::Settings>(&path).map(|s| Some((s.variant, s.alpha)))?,
+        false => None,
     };
     let asked = a.clip_variant.map(|v| (v, a.alpha));
     let show = |x: Option<(Variant, f64)>| x.map_or("none (E.T.)".to_string(), |(v, alpha)| format!("{} (alpha {alpha})", v.name()));
