@@ -19,7 +19,7 @@
 //! is taken up by `train --resume`, which refuses one of another seed, objective or model config.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
@@ -70,17 +70,14 @@ pub struct Outcome {
     pub report: Option<PathBuf>,
 }
 
-/// `git describe --always --dirty` of the source tree, else "unknown".
-pub fn code_version() -> String {
-    Command::new("git")
-        .args(["describe", "--always", "--dirty", "--tags"])
-        .current_dir(crate::args::repo_root())
-        .stderr(Stdio::null())
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-        .unwrap_or_else(|| "unknown".into())
+/// `git describe --always --dirty` of the source this binary was built from (build.rs), else "unknown".
+pub const CODE_VERSION: &str = env!("ETCLIP_CODE_VERSION");
+
+/// The record of a finished stage in `dir`.
+fn stage_record(dir: &Path) -> Result<StageRecord> {
+    let path = dir.join(STAGE_FILE);
+    let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
+    serde_json::from_str(&text).with_context(|| path.display().to_string())
 }
 
 fn show(args: &[String]) -> String {
@@ -102,14 +99,12 @@ impl Experiment {
 
     /// Runs one stage unless its folder records it done (with the same command).
     fn stage(&self, name: &str, dir: &Path, args: Vec<String>, resume: Option<&str>, done: &mut Outcome) -> Result<bool> {
-        let record = dir.join(STAGE_FILE);
-        if record.exists() {
-            let text = std::fs::read_to_string(&record).with_context(|| record.display().to_string())?;
-            let prior: StageRecord = serde_json::from_str(&text).with_context(|| record.display().to_string())?;
+        if dir.join(STAGE_FILE).exists() {
+            let prior = stage_record(dir)?;
             if prior.command != args {
                 bail!(
                     "{}: stage {name} was made by `{}`, the preset now asks `{}`: use another --out, or delete the folder",
-                    record.display(),
+                    dir.join(STAGE_FILE).display(),
                     show(&prior.command),
                     show(&args)
                 );
@@ -144,10 +139,10 @@ impl Experiment {
         }
         let rec = StageRecord {
             command: args,
-            code_version: code_version(),
+            code_version: CODE_VERSION.into(),
             finished_unix_s: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()),
         };
-        std::fs::write(&record, serde_json::to_string_pretty(&rec)? + "\n")?;
+        std::fs::write(dir.join(STAGE_FILE), serde_json::to_string_pretty(&rec)? + "\n")?;
         done.ran.push(name.to_string());
         Ok(true)
     }
@@ -320,7 +315,8 @@ impl Experiment {
                 seed,
                 split: split.clone(),
                 command: Some(show(&args)),
-                code_version: Some(code_version()),
+                // the code that evaluated, not the code copying the results now
+                code_version: Some(stage_record(&eval_dir)?.code_version),
                 config: serde_json::json!({
                     "preset": p.name, "model": m, "train": p.train.args, "vision": p.vision.args,
                     "eval_args": p.eval_args, "eval_limit": p.eval_limit, "train_split": p.train_split,
