@@ -87,12 +87,24 @@ impl Decision {
     }
 }
 
+/// What a policy's frames show.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Sight {
+    /// The simulator's RGB render.
+    #[default]
+    Rgb,
+    /// Ground truth a perfect detector would give: each pixel's object class and depth, from the simulator's
+    /// instance segmentation and depth ([`crate::vision::oracle_frame`]). It bounds what better vision can buy.
+    Oracle,
+}
+
 /// What a policy sees at step `t`.
 #[derive(Debug, Clone, Copy)]
 pub struct Observation<'a> {
     /// Steps taken so far in this episode.
     pub t: usize,
-    /// The current RGB frame; `None` when the policy said it needs none.
+    /// The current frame, as the policy's [`Policy::sight`] asks; `None` when it needs none.
     pub frame: Option<&'a Frame>,
     pub metadata: &'a Metadata,
     /// The previous executed action and whether THOR accepted it.
@@ -111,9 +123,9 @@ pub trait Policy {
     fn name(&self) -> String;
     fn reset(&mut self, episode: &Episode) -> Result<(), PolicyError>;
     fn act(&mut self, obs: &Observation<'_>) -> Result<Decision, PolicyError>;
-    /// Whether `act` reads `obs.frame`; if not, frames are never rendered.
-    fn needs_frames(&self) -> bool {
-        true
+    /// What `act` reads in `obs.frame`; `None`: frames are never rendered.
+    fn sight(&self) -> Option<Sight> {
+        Some(Sight::Rgb)
     }
     /// Running total of the time `act` spent featurising frames (`Timing::backbone`; zero without a backbone).
     fn timing(&self) -> Timing {

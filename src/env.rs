@@ -14,7 +14,7 @@ use std::collections::BTreeSet;
 use serde::Serialize;
 use serde_json::{json, Value};
 
-use crate::agent::{Decision, Mask, Observation, Target};
+use crate::agent::{Decision, Mask, Observation, Sight, Target};
 use crate::episode::Episode;
 use crate::sim::{Frame, InstanceMap, Metadata, SimError, Simulator};
 use crate::vocab::Action;
@@ -110,7 +110,8 @@ pub struct AlfredEnv<S: Simulator> {
     sim: S,
     settings: EnvSettings,
     meta: Metadata,
-    frame: Option<Frame>,
+    /// The last frame rendered at this state, and what it shows.
+    frame: Option<(Sight, Frame)>,
     instances: Option<InstanceMap>,
     states: StateSets,
     decisions: usize,
@@ -222,18 +223,21 @@ impl<S: Simulator> AlfredEnv<S> {
         Ok(())
     }
 
-    /// The current observation; renders the frame only if `with_frame`.
-    pub fn observe(&mut self, with_frame: bool) -> Result<Observation<'_>, SimError> {
-        if with_frame && self.frame.is_none() {
-            self.frame = Some(self.sim.frame()?);
+    /// The current observation; renders the frame only if a `sight` asks for one.
+    pub fn observe(&mut self, sight: Option<Sight>) -> Result<Observation<'_>, SimError> {
+        if let Some(s) = sight.filter(|&s| self.frame.as_ref().is_none_or(|(had, _)| *had != s)) {
+            let frame = match s {
+                Sight::Rgb => self.sim.frame()?,
+                Sight::Oracle => {
+                    let depth = self.sim.depth()?;
+                    crate::vision::oracle_frame(self.instance_map()?, &depth)
+                }
+            };
+            self.frame = Some((s, frame));
         }
         Ok(Observation {
             t: self.decisions,
-            frame: if with_frame {
-                self.frame.as_ref()
-            } else {
-                None
-            },
+            frame: sight.and(self.frame.as_ref().map(|(_, f)| f)),
             metadata: &self.meta,
             last_action: self.last_action,
             last_success: self.last_success,

@@ -18,7 +18,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use crate::agent::{Decision, Policy};
+use crate::agent::{Decision, Policy, Sight};
 use crate::env::{AlfredEnv, EndReason, EnvSettings, StepRecord};
 use crate::episode::{Episode, TrajData};
 use crate::loader::EpisodeRef;
@@ -281,10 +281,10 @@ impl InteractionCount {
 pub(crate) fn policy_step<S: Simulator>(
     env: &mut AlfredEnv<S>,
     policy: &mut dyn Policy,
-    with_frame: bool,
+    sight: Option<Sight>,
     timing: &mut Timing,
 ) -> Result<(Decision, StepRecord), String> {
-    let obs = env.observe(with_frame).map_err(|e| e.to_string())?;
+    let obs = env.observe(sight).map_err(|e| e.to_string())?;
     let start = Stopwatch::start();
     let decision = policy
         .act(&obs)
@@ -306,7 +306,7 @@ pub fn run_episode<S: Simulator>(
     let start = Instant::now();
     policy.reset(episode).map_err(|e| e.to_string())?;
     env.reset(episode).map_err(|e| e.to_string())?;
-    let with_frame = policy.needs_frames();
+    let sight = policy.sight();
     let mut first_failure = None;
     let mut on_expert = ExpertPrefix::new(&episode.traj);
     let mut interactions = InteractionCount::new(&episode.traj);
@@ -316,7 +316,7 @@ pub fn run_episode<S: Simulator>(
     let (mut timing, before) = (Timing::default(), env.sim().timing() + policy.timing());
     let loop_start = Stopwatch::start();
     while env.end().is_none() {
-        let (decision, rec) = policy_step(env, policy, with_frame, &mut timing)?;
+        let (decision, rec) = policy_step(env, policy, sight, &mut timing)?;
         if !rec.success && first_failure.is_none() {
             first_failure = Some(format!(
                 "t={} {} {}: {}",

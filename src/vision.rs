@@ -4,13 +4,18 @@
 //! is), then it is frozen and its features cached.
 //!
 //! Features are channels-last, `[cells, channels]` per frame, the layout `policy::et` reads.
+//!
+//! The oracle backbone (`pretrain-vision --oracle`) has no weights: its features are what the CNN is
+//! trained to see, read exactly off [`oracle_frame`]s (each cell's class shares and mean depth), so an
+//! E.T. trained on them shows how far perfect vision would take the policy.
 
 use candle_core::{DType, Device, Module, Result, Tensor, D};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
+use crate::agent::Sight;
 use crate::sim::{DepthMap, Frame, InstanceMap};
-use crate::vocab::object_id_class;
+use crate::vocab::{object_id_class, vocab};
 
 /// Channels of one feature cell (the last conv's width).
 pub const FEATURE_CHANNELS: usize = 64;
@@ -23,20 +28,35 @@ pub struct BackboneConfig {
     pub image_size: usize,
     /// Output channels of the four stride-2 4x4 convolutions (image_size / 16 cells per side).
     pub channels: [usize; 4],
+    /// The frames it reads: RGB renders through the CNN, or oracle frames read exactly (no weights;
+    /// `channels` unused).
+    #[serde(default)]
+    pub sight: Sight,
 }
 
 impl Default for BackboneConfig {
     fn default() -> Self {
-        Self { image_size: 112, channels: [16, 32, 64, FEATURE_CHANNELS] }
+        Self { image_size: 112, channels: [16, 32, 64, FEATURE_CHANNELS], sight: Sight::Rgb }
     }
 }
 
 impl BackboneConfig {
+    /// The weightless backbone of oracle frames, on the CNN's 7x7 grid.
+    pub fn oracle() -> Self {
+        Self { sight: Sight::Oracle, ..Self::default() }
+    }
+    pub fn grid(&self) -> usize {
+        self.image_size / 16
+    }
     pub fn cells(&self) -> usize {
-        (self.image_size / 16).pow(2)
+        self.grid().pow(2)
     }
     pub fn feature_channels(&self) -> usize {
-        self.channels[3]
+        match self.sight {
+            Sight::Rgb => self.channels[3],
+            // every class's share of the cell, then its mean depth over MAX_DEPTH
+            Sight::Oracle => vocab().object_classes.len() + 1,
+        }
     }
 }
 
@@ -90,7 +110,8 @@ impl Backbone {
     pub fn new(cfg: &BackboneConfig, vb: VarBuilder) -> Result<Self> {
         let mut c_in = 3;
         let mut convs = Vec::new();
-        for (i, &c_out) in cfg.channels.iter().enumerate() {
+        let layers = if cfg.sight == Sight::Rgb { &cfg.channels[..] } else { &[] };
+        for (i, &c_out) in layers.iter().enumerate() {
             convs.push(Conv4x4s2::new(c_in, c_out, vb.pp(format!("conv{i}")))?);
             c_in = c_out;
         }
@@ -113,6 +134,9 @@ impl Backbone {
     /// Frames -> features (N, cells, channels), channels-last, rounded to f16: the precision of the
     /// feature cache, so features computed live during evaluation equal the cached training features.
     pub fn features(&self, frames: &[&Frame]) -> Result<Tensor> {
+        if self.cfg.sight == Sight::Oracle {
+            return self.oracle_features(frames);
+        }
         let mut x = (self.images(frames)? - 0.5)? * 4.0;
         for conv in &self.convs {
             x = conv.forward_nchw(&x?)?.relu();
@@ -120,6 +144,23 @@ impl Backbone {
         let x = x?;
         let (n, c, h, w) = x.dims4()?;
         x.reshape((n, c, h * w))?.transpose(1, 2)?.to_dtype(DType::F16)?.to_dtype(DType::F32)
+    }
+
+    /// Oracle frames -> each cell's class shares and mean depth (over [`MAX_DEPTH`]), as [`features`](Self::features).
+    fn oracle_features(&self, frames: &[&Frame]) -> Result<Tensor> {
+        let (grid, classes) = (self.cfg.grid(), vocab().object_classes.len());
+        let mut data = Vec::with_capacity(frames.len() * grid * grid * (classes + 1));
+        for f in frames {
+            let (w, h) = (f.width, f.height);
+            let counts = cell_counts(w, h, grid, classes, |p| f.rgb[3 * p] as usize);
+            let depths = cell_means(w, h, grid, |p| f.rgb[3 * p + 1] as f32 / 255.0);
+            for (cell, depth) in counts.chunks(classes).zip(depths) {
+                let total = cell.iter().sum::<usize>().max(1) as f32;
+                data.extend(cell.iter().map(|&n| n as f32 / total));
+                data.push(depth);
+            }
+        }
+        Tensor::from_vec(data, (frames.len(), grid * grid, classes + 1), &Device::Cpu)?.to_dtype(DType::F16)?.to_dtype(DType::F32)
     }
 
     /// Area-resize and stack frames into (N, 3, S, S) f32 in [0, 1].
@@ -162,24 +203,50 @@ pub fn resize_area_chw(f: &Frame, s: usize) -> Vec<f32> {
 /// patch edge names nothing).
 const MIN_CELL_SHARE: f32 = 0.02;
 
+/// Per cell of a `grid` x `grid` grid over a `width` x `height` image (row-major), how many of its pixels
+/// have each class (`classes` counts per cell); `class_at` gives a pixel's class, out of range counting as 0.
+fn cell_counts(width: usize, height: usize, grid: usize, classes: usize, class_at: impl Fn(usize) -> usize) -> Vec<usize> {
+    let mut counts = vec![0usize; grid * grid * classes];
+    for y in 0..height {
+        let gy = y * grid / height;
+        for x in 0..width {
+            let c = class_at(y * width + x);
+            counts[(gy * grid + x * grid / width) * classes + if c < classes { c } else { 0 }] += 1;
+        }
+    }
+    counts
+}
+
+/// Per cell (as [`cell_counts`]), the mean of `value_at` over its pixels.
+fn cell_means(width: usize, height: usize, grid: usize, value_at: impl Fn(usize) -> f32) -> Vec<f32> {
+    let mut sums = vec![(0f64, 0usize); grid * grid];
+    for y in 0..height {
+        let gy = y * grid / height;
+        for x in 0..width {
+            let cell = &mut sums[gy * grid + x * grid / width];
+            cell.0 += value_at(y * width + x) as f64;
+            cell.1 += 1;
+        }
+    }
+    sums.into_iter().map(|(s, n)| (s / n.max(1) as f64) as f32).collect()
+}
+
+/// Each instance label's object class, 0 (None) for colours of no object (walls, floor).
+fn label_classes(inst: &InstanceMap) -> Vec<usize> {
+    inst.ids.iter().map(|id| id.as_deref().and_then(object_id_class).unwrap_or(0)).collect()
+}
+
 /// Per feature cell (row-major, `grid` x `grid` patches of the frame), each object class's share of the
 /// patch's pixels, class 0 (None) for pixels of no object (walls, floor): dense pretraining targets, a
 /// 7x7 semantic segmentation, exact from the simulator's instance segmentation.
 pub fn cell_labels(inst: &InstanceMap, grid: usize) -> Vec<Vec<(u32, f32)>> {
-    let class_of: Vec<u32> = inst.ids.iter().map(|id| id.as_deref().and_then(object_id_class).unwrap_or(0) as u32).collect();
-    let mut counts = vec![std::collections::BTreeMap::<u32, usize>::new(); grid * grid];
-    for y in 0..inst.height {
-        let gy = y * grid / inst.height;
-        for x in 0..inst.width {
-            let class = class_of.get(inst.labels[y * inst.width + x] as usize).copied().unwrap_or(0);
-            *counts[gy * grid + x * grid / inst.width].entry(class).or_default() += 1;
-        }
-    }
+    let (class_of, classes) = (label_classes(inst), vocab().object_classes.len());
+    let counts = cell_counts(inst.width, inst.height, grid, classes, |p| class_of.get(inst.labels[p] as usize).copied().unwrap_or(0));
     counts
-        .into_iter()
+        .chunks(classes)
         .map(|cell| {
-            let total = cell.values().sum::<usize>().max(1) as f32;
-            cell.into_iter().map(|(c, n)| (c, n as f32 / total)).collect()
+            let total = cell.iter().sum::<usize>().max(1) as f32;
+            cell.iter().enumerate().filter(|(_, &n)| n > 0).map(|(c, &n)| (c as u32, n as f32 / total)).collect()
         })
         .collect()
 }
@@ -187,21 +254,38 @@ pub fn cell_labels(inst: &InstanceMap, grid: usize) -> Vec<Vec<(u32, f32)>> {
 /// Depths beyond this count as this far (metres): past a few cells, distance no longer changes a move.
 pub const MAX_DEPTH: f32 = 5.0;
 
+/// A depth in metres clipped to [0, MAX_DEPTH] (no reading counts as far).
+fn clipped(d: f32) -> f32 {
+    if d.is_finite() {
+        d.clamp(0.0, MAX_DEPTH)
+    } else {
+        MAX_DEPTH
+    }
+}
+
 /// Per feature cell (row-major, as [`cell_labels`]), the mean depth of its patch in metres, each pixel
 /// clipped to [`MAX_DEPTH`]. Walls and floor have no class, so without these targets nothing tells the
 /// backbone how far the wall ahead is, which is what a MoveAhead needs.
 pub fn cell_depths(depth: &DepthMap, grid: usize) -> Vec<f32> {
-    let mut sums = vec![(0f64, 0usize); grid * grid];
-    for y in 0..depth.height {
-        let gy = y * grid / depth.height;
-        for x in 0..depth.width {
-            let d = depth.metres[y * depth.width + x];
-            let cell = &mut sums[gy * grid + x * grid / depth.width];
-            cell.0 += if d.is_finite() { d.clamp(0.0, MAX_DEPTH) as f64 } else { MAX_DEPTH as f64 };
-            cell.1 += 1;
+    cell_means(depth.width, depth.height, grid, |p| clipped(depth.metres[p]))
+}
+
+/// What a perfect detector sees, as a frame the size of the instance map: red is each pixel's object
+/// class index (0 for walls and floor), green its depth in 1/255ths of [`MAX_DEPTH`], blue 0. Every
+/// backend gives instance masks and depth, so every backend gives oracle frames.
+pub fn oracle_frame(inst: &InstanceMap, depth: &DepthMap) -> Frame {
+    let (w, h) = (inst.width, inst.height);
+    let class_of = label_classes(inst);
+    let mut rgb = Vec::with_capacity(w * h * 3);
+    for y in 0..h {
+        let dy = y * depth.height / h.max(1);
+        for x in 0..w {
+            let class = class_of.get(inst.labels[y * w + x] as usize).copied().unwrap_or(0);
+            let d = depth.metres.get(dy * depth.width + x * depth.width / w.max(1)).copied().unwrap_or(f32::INFINITY);
+            rgb.extend([class as u8, (clipped(d) / MAX_DEPTH * 255.0).round() as u8, 0]);
         }
     }
-    sums.into_iter().map(|(s, n)| (s / n.max(1) as f64) as f32).collect()
+    Frame { width: w, height: h, rgb }
 }
 
 /// Frames resized for pretraining (u8, channels first) with their per-cell class shares and depths.
@@ -462,6 +546,39 @@ mod tests {
     }
 
     #[test]
+    fn oracle_features_are_the_cells_true_class_shares_and_depth() {
+        // 14 x 14 pixels: a Mug (label 1) over the top-left cell's left half, a wall (label 0, no object)
+        // elsewhere; depth 1 m on the Mug, 2.5 m on the wall, nothing read in the last two rows (the last row of cells).
+        let ids = vec![None, Some("Mug|+01.00|+00.90|-01.00".to_string())];
+        let mut labels = vec![0u32; 14 * 14];
+        labels[0] = 1;
+        labels[14] = 1;
+        let inst = InstanceMap { width: 14, height: 14, labels, ids };
+        let mut metres: Vec<f32> = inst.labels.iter().map(|&l| if l == 1 { 1.0 } else { 2.5 }).collect();
+        metres[12 * 14..].fill(f32::NAN);
+        let depth = DepthMap { width: 14, height: 14, metres };
+        let frame = oracle_frame(&inst, &depth);
+        let backbone = Backbone::new(&BackboneConfig::oracle(), crate::nn::var_builder(&candle_nn::VarMap::new())).unwrap();
+        let f = backbone.features(&[&frame]).unwrap().get(0).unwrap().to_vec2::<f32>().unwrap();
+        let classes = vocab().object_classes.len();
+        assert_eq!((f.len(), f[0].len()), (49, classes + 1));
+        // class shares: what the pretraining target says, cell for cell
+        for (cell, labels) in cell_labels(&inst, 7).iter().enumerate() {
+            let mut want = vec![0f32; classes];
+            for &(c, w) in labels {
+                want[c as usize] = w;
+            }
+            assert_eq!(f[cell][..classes], want[..], "cell {cell}");
+        }
+        assert_eq!(f[0][object_id_class("Mug|1").unwrap()], 0.5);
+        // depth: the cell's mean over MAX_DEPTH, to the frame's 1/255 steps and the cache's f16
+        for (cell, d) in cell_depths(&depth, 7).iter().enumerate() {
+            assert!((f[cell][classes] - d / MAX_DEPTH).abs() < 0.003, "cell {cell}: {} against {d}", f[cell][classes]);
+        }
+        assert_eq!(f[48][classes], 1.0, "no depth reading counts as far");
+    }
+
+    #[test]
     fn cell_depths_are_each_patchs_mean_clipped_depth() {
         // 14 x 14 pixels on a 7 x 7 grid: cell 0 at 1 m and 3 m, cell 1 past the clip, the rest at 2 m.
         let mut metres = vec![2.0f32; 14 * 14];
@@ -478,7 +595,7 @@ mod tests {
     #[test]
     fn the_depth_head_learns_depth_and_every_weight_trains() {
         // Frames whose brightness says how far they are: the depth head must beat a constant guess.
-        let cfg = BackboneConfig { image_size: 32, channels: [4, 8, 8, 8] };
+        let cfg = BackboneConfig { image_size: 32, channels: [4, 8, 8, 8], sight: Sight::Rgb };
         let mut data = LabelledImages::new(&cfg);
         let cells = data.grid * data.grid;
         for k in 0..16 {

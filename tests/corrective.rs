@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use candle_nn::VarMap;
+use etclip::agent::Sight;
 use etclip::env::AlfredEnv;
 use etclip::episode::Episode;
 use etclip::loader::{self, default_alfred_root, Source};
@@ -50,7 +51,7 @@ fn cells(env: &mut AlfredEnv<PySim>, ep: &Episode) -> Vec<etclip::gen::scene::Ce
 fn roll(env: &mut AlfredEnv<PySim>, ep: &Episode, chance: f32, seed: u64) -> Result<(Trajectory, ExpertPlan), String> {
     let grid = cells(env, ep);
     let plan = ExpertPlan::read(env, ep).unwrap()?;
-    match rollout(env, ep, &plan, &grid, &mut Noise { chance }, &mut Rng::new(seed)).unwrap() {
+    match rollout(env, ep, &plan, &grid, &mut Noise { chance }, &mut Rng::new(seed), Sight::Rgb).unwrap() {
         Rollout::Complete(t) => Ok((t, plan)),
         Rollout::Failed(why) => Err(why),
     }
@@ -76,7 +77,7 @@ fn perturbed_rollouts_complete_the_task_and_perturbed_steps_are_no_targets() {
         let s = store::sample(ep, 0, words.encode(ep), &t.steps);
         assert_eq!(interactions(&s.actions, &s.objects), interactions(&expert.actions, &expert.objects));
         // ...from the expert's poses, so CLIP's frames of a rollout are its expert's (train/clip_frames.rs)
-        let (expert_frames, _) = etclip::train::frames::replay(&mut env, ep, None).unwrap();
+        let (expert_frames, _) = etclip::train::frames::replay(&mut env, ep, Sight::Rgb, None).unwrap();
         let before_interactions = |frames: Vec<&etclip::sim::Frame>, objects: &[Option<u32>]| -> Vec<Vec<u8>> {
             frames.into_iter().zip(objects).filter(|(_, o)| o.is_some()).map(|(f, _)| f.rgb.clone()).collect()
         };
@@ -140,7 +141,7 @@ fn rollouts_round_trip_through_their_files_and_a_resumed_fill_adds_nothing() {
     let mut rng = Rng::derived(manifest.seed, &key);
     let grid = cells(&mut env, &episodes[0]);
     let plan = ExpertPlan::read(&mut env, &episodes[0]).unwrap().unwrap();
-    let Rollout::Complete(t) = rollout(&mut env, &episodes[0], &plan, &grid, &mut Noise { chance: 0.2 }, &mut rng).unwrap() else { panic!() };
+    let Rollout::Complete(t) = rollout(&mut env, &episodes[0], &plan, &grid, &mut Noise { chance: 0.2 }, &mut rng, Sight::Rgb).unwrap() else { panic!() };
     assert_eq!(steps, t.steps);
     let live = bb.features(&t.frames.iter().collect::<Vec<_>>()).unwrap().to_dtype(candle_core::DType::F16).unwrap();
     assert_eq!(features.dims(), &[t.steps.len(), cfg.cells(), cfg.feature_channels()]);
@@ -211,7 +212,7 @@ fn perturbed_rollouts_of_alfred_train_trajectories_complete_the_task() {
         let grid = cells(&mut env, ep);
         let Ok(plan) = ExpertPlan::read(&mut env, ep).unwrap() else { continue };
         usable += 1;
-        let r = rollout(&mut env, ep, &plan, &grid, &mut Noise { chance: 0.1 }, &mut Rng::new(1)).unwrap();
+        let r = rollout(&mut env, ep, &plan, &grid, &mut Noise { chance: 0.1 }, &mut Rng::new(1), Sight::Rgb).unwrap();
         match r {
             Rollout::Complete(_) => complete += 1,
             Rollout::Failed(why) => eprintln!("{}: {why}", ep.id),
@@ -229,7 +230,7 @@ fn a_learner_policy_perturbs_navigation_and_the_expert_recovers() {
     let ep = &embedded()[1];
     let grid = cells(&mut env, ep);
     let plan = ExpertPlan::read(&mut env, ep).unwrap().unwrap();
-    let mut run = |beta: f32| match rollout(&mut env, ep, &plan, &grid, &mut Learner { policy: Box::new(RandomPolicy::new(5)), beta }, &mut Rng::new(2)).unwrap() {
+    let mut run = |beta: f32| match rollout(&mut env, ep, &plan, &grid, &mut Learner { policy: Box::new(RandomPolicy::new(5)), beta }, &mut Rng::new(2), Sight::Rgb).unwrap() {
         Rollout::Complete(t) => t,
         Rollout::Failed(why) => panic!("beta {beta}: {why}"),
     };

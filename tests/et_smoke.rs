@@ -23,22 +23,18 @@ fn etclip(args: &[&str]) -> String {
     text
 }
 
-#[test]
-fn pretrain_train_and_evaluate_on_embedded_episodes() {
-    let Some(eps) = episodes_dir() else {
-        eprintln!("skipped: episodes/ is empty and no ALFRED data (set ALFRED_ROOT)");
-        return;
-    };
-    let eps = eps.to_str().unwrap();
-    let tmp = std::env::temp_dir().join(format!("etclip-smoke-{}", std::process::id()));
+/// `pretrain-vision` with `vision_args`, a few training steps and a two-episode closed-loop evaluation in a
+/// fresh folder; returns the run folder's checkpoint manifest and the evaluation's summary.
+fn pipeline(eps: &str, name: &str, vision_args: &[&str]) -> (etclip::policy::checkpoint::Manifest, serde_json::Value) {
+    let tmp = std::env::temp_dir().join(format!("etclip-smoke-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     let (vision, run, eval) = (tmp.join("vision"), tmp.join("run"), tmp.join("eval"));
     let (vision, run, eval) = (vision.to_str().unwrap(), run.to_str().unwrap(), eval.to_str().unwrap());
 
-    let log = etclip(&[
-        "pretrain-vision", "--episodes", eps, "--split", "episodes", "--out", vision, "--trajectories", "4",
-        "--epochs", "1", "--cache", "episodes", "--max-refused", "1000", "--quiet",
-    ]);
+    let mut args = vec!["pretrain-vision", "--episodes", eps, "--split", "episodes", "--out", vision];
+    args.extend(vision_args);
+    args.extend(["--cache", "episodes", "--max-refused", "1000", "--quiet"]);
+    let log = etclip(&args);
     assert!(log.contains("parity ok"), "{log}");
 
     etclip(&[
@@ -54,4 +50,28 @@ fn pretrain_train_and_evaluate_on_embedded_episodes() {
     assert_eq!(summary["episodes"], 2);
     assert_eq!(summary["errors"], 0, "{summary}");
     let _ = std::fs::remove_dir_all(&tmp);
+    (ck.manifest, summary)
+}
+
+#[test]
+fn pretrain_train_and_evaluate_on_embedded_episodes() {
+    let Some(eps) = episodes_dir() else {
+        eprintln!("skipped: episodes/ is empty and no ALFRED data (set ALFRED_ROOT)");
+        return;
+    };
+    let (manifest, _) = pipeline(eps.to_str().unwrap(), "cnn", &["--trajectories", "4", "--epochs", "1"]);
+    assert_eq!(manifest.backbone.sight, etclip::agent::Sight::Rgb);
+}
+
+/// The vision bound: an E.T. on the weightless oracle backbone caches, trains and evaluates as a CNN's does,
+/// on oracle frames (one channel per object class and one of depth).
+#[test]
+fn the_oracle_backbone_trains_and_evaluates_on_oracle_frames() {
+    let Some(eps) = episodes_dir() else {
+        eprintln!("skipped: episodes/ is empty and no ALFRED data (set ALFRED_ROOT)");
+        return;
+    };
+    let (manifest, _) = pipeline(eps.to_str().unwrap(), "oracle", &["--oracle"]);
+    assert_eq!(manifest.backbone.sight, etclip::agent::Sight::Oracle);
+    assert_eq!(manifest.model.vis_channels, etclip::vocab::vocab().object_classes.len() + 1);
 }

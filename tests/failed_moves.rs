@@ -33,7 +33,7 @@ fn probe_blocked(episodes: &[Episode]) -> (usize, usize) {
         expert.reset(ep).unwrap();
         env.reset(ep).unwrap();
         for (t, &blocked) in s.blocked.iter().enumerate() {
-            let decision = expert.act(&env.observe(false).unwrap()).unwrap();
+            let decision = expert.act(&env.observe(None).unwrap()).unwrap();
             if blocked {
                 // A blocked move changes nothing, so the replay goes on from the same pose.
                 assert!(!env.step(&probe).unwrap().success, "{} frame {t}: MoveAhead should be blocked", ep.id);

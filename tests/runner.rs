@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use etclip::agent::{Decision, Observation, Policy, PolicyError};
+use etclip::agent::{Decision, Observation, Policy, PolicyError, Sight};
 use etclip::env::{AlfredEnv, EnvSettings};
 use etclip::episode::Episode;
 use etclip::eval::{run_eval, EpisodeResult, InProcess, Status};
@@ -167,8 +167,8 @@ impl Policy for Scripted {
             None,
         ))
     }
-    fn needs_frames(&self) -> bool {
-        false
+    fn sight(&self) -> Option<Sight> {
+        None
     }
 }
 

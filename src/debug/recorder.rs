@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use crate::agent::{Decision, Target};
+use crate::agent::{Decision, Sight, Target};
 use crate::env::{type_of, AlfredEnv, EnvSettings, StepRecord as EnvStep};
 use crate::episode::{Episode, TrajData};
 use crate::eval::EpisodeResult;
@@ -20,7 +20,7 @@ pub struct Before {
 impl Before {
     /// The current frame and instance segmentation (rendering them if the policy did not need them).
     pub fn capture<S: Simulator>(env: &mut AlfredEnv<S>) -> Result<Before, SimError> {
-        let frame = env.observe(true)?.frame.expect("observe(true) renders the frame").clone();
+        let frame = env.observe(Some(Sight::Rgb))?.frame.expect("a sight renders the frame").clone();
         let instances = env.sim().instances()?;
         Ok(Before { frame, instances })
     }

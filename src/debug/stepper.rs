@@ -10,7 +10,7 @@ use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::agent::{Decision, Observation, Policy, PolicyError, Target};
+use crate::agent::{Decision, Observation, Policy, PolicyError, Sight, Target};
 use crate::env::{AlfredEnv, StepRecord};
 use crate::episode::Episode;
 use crate::eval::{self, EpisodeResult};
@@ -126,7 +126,7 @@ impl<'a, S: Simulator> Stepper<'a, S> {
 
     /// Asks the policy for one decision on the current observation.
     fn decide(&mut self) -> Result<Decision, StepError> {
-        let obs: Observation<'_> = self.env.observe(self.policy.needs_frames())?;
+        let obs: Observation<'_> = self.env.observe(self.policy.sight())?;
         Ok(self.policy.act(&obs)?)
     }
 
@@ -401,7 +401,7 @@ impl Policy for Replay {
         self.next += 1;
         Ok(d)
     }
-    fn needs_frames(&self) -> bool {
-        false
+    fn sight(&self) -> Option<Sight> {
+        None
     }
 }

@@ -22,7 +22,7 @@ use std::path::Path;
 use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::agent::{Decision, Observation, Policy, PolicyError, Target};
+use crate::agent::{Decision, Observation, Policy, PolicyError, Sight, Target};
 use crate::episode::Episode;
 use crate::policy::et::EpisodeCache;
 use crate::policy::et_policy::{EtAgent, EtBackbone};
@@ -198,5 +198,9 @@ impl Policy for ServedPolicy {
         let header = Header::Act { last_action: obs.last_action.map(|a| a.name().into()), cells, channels };
         let reply = self.call(&header, &payload)?.ok_or_else(|| PolicyError("the parent's policy sent no decision".into()))?;
         reply.decision().map_err(PolicyError)
+    }
+
+    fn sight(&self) -> Option<Sight> {
+        Some(self.backbone.sight())
     }
 }

@@ -131,9 +131,9 @@ fn run_trial<S: Simulator>(
     teacher.reset(episode).map_err(|e| e.to_string())?;
     policy.reset(episode).map_err(|e| e.to_string())?;
     env.reset(episode).map_err(|e| e.to_string())?;
-    let with_frame = policy.needs_frames();
+    let sight = policy.sight();
     for t in 0..prefix {
-        let obs = env.observe(with_frame).map_err(|e| e.to_string())?;
+        let obs = env.observe(sight).map_err(|e| e.to_string())?;
         policy.act(&obs).map_err(|e| format!("step {t}: {e}"))?;
         let expert = teacher.act(&obs).map_err(|e| e.to_string())?;
         let rec = env.step(&expert).map_err(|e| format!("step {t}: {e}"))?;
@@ -147,7 +147,7 @@ fn run_trial<S: Simulator>(
     let mut thor_action = String::new();
     let mut steps = 0;
     while env.end().is_none() && steps < env.settings().max_steps {
-        let (_, rec) = super::policy_step(env, policy, with_frame, &mut Default::default())?;
+        let (_, rec) = super::policy_step(env, policy, sight, &mut Default::default())?;
         steps += 1;
         if let Some(a) = rec.thor.as_ref().and_then(|c| c["action"].as_str()) {
             thor_action = a.to_string();

@@ -16,7 +16,7 @@ use std::path::Path;
 use candle_core::Tensor;
 use candle_nn::VarMap;
 
-use crate::agent::{Decision, Observation, Policy, PolicyError, Target};
+use crate::agent::{Decision, Observation, Policy, PolicyError, Sight, Target};
 use crate::episode::Episode;
 use crate::nn::var_builder;
 use crate::policy::checkpoint::{self, Manifest, BACKBONE_FILE, CONFIG_FILE};
@@ -48,6 +48,11 @@ impl EtBackbone {
     /// (cells, channels) features of one frame.
     pub fn features(&self, frame: &Frame) -> Result<Tensor, PolicyError> {
         self.0.features(&[frame]).and_then(|f| f.get(0)).map_err(err)
+    }
+
+    /// The frames it reads.
+    pub fn sight(&self) -> Sight {
+        self.0.config().sight
     }
 }
 
@@ -197,6 +202,10 @@ impl Policy for EtPolicy {
         let features = self.agent.backbone().features(frame)?;
         self.timing.backbone += start.elapsed();
         self.agent.act_batch(&mut [(cache, &features, obs.last_action)]).remove(0)
+    }
+
+    fn sight(&self) -> Option<Sight> {
+        Some(self.agent.backbone().sight())
     }
 
     fn timing(&self) -> Timing {

@@ -1,7 +1,7 @@
 //! Expert replay: the episode's `plan.low_actions` as decisions with objectId
 //! targets, then stop. Reads no frames.
 
-use crate::agent::{Decision, Observation, Policy, PolicyError, Target};
+use crate::agent::{Decision, Observation, Policy, PolicyError, Sight, Target};
 use crate::episode::Episode;
 use crate::vocab::Action;
 
@@ -88,7 +88,7 @@ impl Policy for ExpertPolicy {
         Ok(d)
     }
 
-    fn needs_frames(&self) -> bool {
-        false
+    fn sight(&self) -> Option<Sight> {
+        None
     }
 }

@@ -5,7 +5,7 @@
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
-use crate::agent::{Decision, Observation, Policy, PolicyError, Target};
+use crate::agent::{Decision, Observation, Policy, PolicyError, Sight, Target};
 use crate::episode::Episode;
 use crate::vocab::{vocab, Action};
 
@@ -47,7 +47,7 @@ impl Policy for RandomPolicy {
         Ok(Decision::new(action, target))
     }
 
-    fn needs_frames(&self) -> bool {
-        false
+    fn sight(&self) -> Option<Sight> {
+        None
     }
 }

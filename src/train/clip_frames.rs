@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device, Tensor};
 
+use crate::agent::Sight;
 use crate::env::AlfredEnv;
 use crate::episode::Episode;
 use crate::sim::Simulator;
@@ -69,7 +70,7 @@ impl ClipFrames {
         for (i, s) in todo.iter().enumerate() {
             progress(i, todo.len());
             let ep = *by_key.get(&s.traj_key).ok_or_else(|| DataError::MissingFeatures { episode: s.id.clone(), key: s.traj_key.clone(), dir: dir.into() })?;
-            let (frames, _) = replay(env, ep, None)?;
+            let (frames, _) = replay(env, ep, Sight::Rgb, None)?;
             let rows: Vec<u32> = s.objects.iter().zip(&s.frames).filter(|(o, _)| o.is_some()).map(|(_, &r)| r).collect();
             let mut pixels = Vec::with_capacity(rows.len() * 3 * size * size);
             for &r in &rows {

@@ -9,7 +9,7 @@ use candle_core::{Device, Tensor, D};
 use candle_nn::VarMap;
 use serde::{Deserialize, Serialize};
 
-use crate::agent::{Policy, Target};
+use crate::agent::{Policy, Sight, Target};
 use crate::clip::captions::{self, Finishes, Seen};
 use crate::clip::{normalize, ClipConfig, ClipModel, ClipTokenizer};
 use crate::env::AlfredEnv;
@@ -136,8 +136,8 @@ fn walk<S: Simulator>(
     expert.reset(episode).map_err(|e| plan_err(&e))?;
     env.reset(episode).map_err(sim_err)?;
     for t in 0.. {
-        let obs = env.observe(true).map_err(sim_err)?;
-        let frame = obs.frame.cloned().expect("observe(true) gives a frame");
+        let obs = env.observe(Some(Sight::Rgb)).map_err(sim_err)?;
+        let frame = obs.frame.cloned().expect("a sight renders the frame");
         let decision = expert.act(&obs).map_err(|e| plan_err(&e))?;
         let inst = env.sim().instances().map_err(sim_err)?;
         let target = match &decision.target {

@@ -8,6 +8,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::agent::Sight;
 use crate::env::AlfredEnv;
 use crate::episode::Episode;
 use crate::loader::{self, default_alfred_root, Source};
@@ -123,6 +124,11 @@ pub struct PretrainVisionArgs {
     /// Reuse the backbone already in --out (only cache features).
     #[arg(long)]
     pub skip_pretrain: bool,
+    /// No CNN: write the weightless oracle backbone, whose features are each cell's true class shares and
+    /// depth read off oracle frames (`vision::oracle_frame`), then cache as usual. A policy trained on it
+    /// bounds what better vision can give.
+    #[arg(long, conflicts_with = "skip_pretrain")]
+    pub oracle: bool,
     /// Splits whose expert-frame features are cached with the frozen backbone (comma-separated).
     #[arg(long, value_delimiter = ',', default_value = "train,valid_seen,valid_unseen")]
     pub cache: Vec<String>,
@@ -167,7 +173,7 @@ fn render_labelled(env: &mut AlfredEnv<PySim>, episodes: &[Episode], n: usize, s
     let (mut refused, mut failed) = (0, 0);
     for ep in (0..n).map(|i| trajs[i * trajs.len() / n]) {
         pb.inc(1);
-        let (frames, r) = match replay(env, ep, Some((images.grid, stride.max(1)))) {
+        let (frames, r) = match replay(env, ep, Sight::Rgb, Some((images.grid, stride.max(1)))) {
             Ok(x) => x,
             Err(e) => {
                 pb.println(format!("warning: skipping {e}"));
@@ -205,7 +211,10 @@ struct PretrainReport<'a> {
 pub fn pretrain_vision(a: &PretrainVisionArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| a.out.display().to_string())?;
     let mut env = start_env()?;
-    if !a.skip_pretrain {
+    if a.oracle {
+        candle_nn::VarMap::new().save(a.out.join(checkpoint::BACKBONE_FILE))?;
+        std::fs::write(a.out.join(BACKBONE_CONFIG), serde_json::to_string_pretty(&BackboneConfig::oracle())?)?;
+    } else if !a.skip_pretrain {
         let start = std::time::Instant::now();
         let channels = a.channels.as_slice().try_into().map_err(|_| anyhow::anyhow!("--channels takes four widths, got {:?}", a.channels))?;
         let cfg = BackboneConfig { channels, ..BackboneConfig::default() };

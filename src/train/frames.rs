@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use crate::agent::Policy;
+use crate::agent::{Policy, Sight};
 use crate::env::{AlfredEnv, EnvSettings};
 use crate::episode::Episode;
 use crate::policy::ExpertPolicy;
@@ -34,12 +34,13 @@ pub struct ExpertFrame {
     pub depths: Vec<f32>,
 }
 
-/// The N + 1 expert frames of an episode, with cell labels on a `grid` x `grid` grid on every `every`-th
+/// The N + 1 expert frames of an episode as `sight` shows them, with cell labels on a `grid` x `grid` grid on every `every`-th
 /// frame when `labels` is `Some((grid, every))` (the instance masks cost more than the frame), and how many expert actions the simulator refused (the env should not end episodes early: see
 /// [`replay_settings`]).
 pub fn replay<S: Simulator>(
     env: &mut AlfredEnv<S>,
     episode: &Episode,
+    sight: Sight,
     labels: Option<(usize, usize)>,
 ) -> Result<(Vec<ExpertFrame>, usize), ReplayError> {
     let sim_err = |source| ReplayError::Sim { episode: episode.id.clone(), source };
@@ -48,8 +49,8 @@ pub fn replay<S: Simulator>(
     env.reset(episode).map_err(sim_err)?;
     let (mut frames, mut refused) = (Vec::new(), 0);
     loop {
-        let obs = env.observe(true).map_err(sim_err)?;
-        let frame = obs.frame.cloned().expect("observe(true) gives a frame");
+        let obs = env.observe(Some(sight)).map_err(sim_err)?;
+        let frame = obs.frame.cloned().expect("a sight renders the frame");
         let decision = expert.act(&obs).map_err(|e| ReplayError::Plan { episode: episode.id.clone(), message: e.to_string() })?;
         let (cells, depths) = match labels {
             Some((grid, every)) if frames.len() % every == 0 => {
@@ -100,7 +101,7 @@ pub fn cache_features<S: Simulator>(
         }
         // Expert frames should show the expert's actions taking effect: a trajectory the simulator
         // refused more than `max_refused` actions of is left out.
-        let frames = match replay(env, ep, None) {
+        let frames = match replay(env, ep, backbone.config().sight, None) {
             Ok((frames, refused)) if refused <= max_refused => frames,
             Ok((_, refused)) => {
                 report.failed.push((ep.id.clone(), format!("the simulator refused {refused} expert actions")));
@@ -132,7 +133,7 @@ pub fn parity<S: Simulator>(env: &mut AlfredEnv<S>, backbone: &Backbone, episode
     let sim_err = |source| ReplayError::Sim { episode: episode.id.clone(), source };
     let bb_err = |source| ReplayError::Backbone { episode: episode.id.clone(), source };
     env.reset(episode).map_err(sim_err)?;
-    let frame = env.observe(true).map_err(sim_err)?.frame.cloned().expect("observe(true) gives a frame");
+    let frame = env.observe(Some(backbone.config().sight)).map_err(sim_err)?.frame.cloned().expect("a sight renders the frame");
     let live = backbone.features(&[&frame]).map_err(bb_err)?.get(0).map_err(bb_err)?;
     let cached = FeatureStore::load_one(dir, &traj_key(episode))?;
     let cached = cached.get(0).and_then(|t| t.to_dtype(candle_core::DType::F32)).map_err(bb_err)?;

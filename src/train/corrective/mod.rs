@@ -107,7 +107,7 @@ pub fn fill<S: Simulator>(
         report.tried += todo.len();
         for (_, key) in todo {
             let mut rng = Rng::derived(manifest.seed, &key);
-            match rollout(env, ep, &plan.0, &plan.1, perturb, &mut rng) {
+            match rollout(env, ep, &plan.0, &plan.1, perturb, &mut rng, backbone.config().sight) {
                 Ok(Rollout::Complete(t)) => {
                     let frames: Vec<&Frame> = t.frames.iter().collect();
                     store::save(dir, &key, &featurise(backbone, &frames, ep)?, &t.steps)?;

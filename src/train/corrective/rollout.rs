@@ -7,7 +7,7 @@
 use std::collections::VecDeque;
 use std::ops::Range;
 
-use crate::agent::{Decision, Observation, Policy, PolicyError, Target};
+use crate::agent::{Decision, Observation, Policy, PolicyError, Sight, Target};
 use crate::env::AlfredEnv;
 use crate::episode::Episode;
 use crate::gen::nav::{self, Paths, HORIZON_MAX, HORIZON_MIN, HORIZON_STEP};
@@ -218,6 +218,7 @@ pub fn rollout<S: Simulator>(
     cells: &[Cell],
     perturb: &mut dyn Perturb,
     rng: &mut Rng,
+    sight: Sight,
 ) -> Result<Rollout, ReplayError> {
     let sim_err = |source| ReplayError::Sim { episode: episode.id.clone(), source };
     let policy_err = |e: PolicyError| plan_err(episode, e);
@@ -228,8 +229,8 @@ pub fn rollout<S: Simulator>(
     // Observes, asks the perturbation, sends the expert's decision or the perturbed action; returns
     // whether the step was perturbed.
     let mut send = |env: &mut AlfredEnv<S>, out: &mut Trajectory, i: Option<usize>, expert: &Decision, high_idx: usize, navigating: bool| {
-        let obs = env.observe(true).map_err(sim_err)?;
-        out.frames.push(obs.frame.cloned().expect("observe(true) gives a frame"));
+        let obs = env.observe(Some(sight)).map_err(sim_err)?;
+        out.frames.push(obs.frame.cloned().expect("a sight renders the frame"));
         let perturbed = perturb.perturb(&obs, expert.action, navigating, rng).map_err(policy_err)?;
         let decision = perturbed.map_or_else(|| expert.clone(), |a| Decision::new(a, None));
         let object = if perturbed.is_none() { i.and_then(|i| plan.objects[i]) } else { None };
@@ -279,8 +280,8 @@ pub fn rollout<S: Simulator>(
             }
         }
     }
-    let obs = env.observe(true).map_err(sim_err)?;
-    out.frames.push(obs.frame.cloned().expect("observe(true) gives a frame"));
+    let obs = env.observe(Some(sight)).map_err(sim_err)?;
+    out.frames.push(obs.frame.cloned().expect("a sight renders the frame"));
     out.steps.push(Step { action: Action::Stop, object: None, high_idx: plan.stop_high_idx, perturbed: false });
     env.step(&Decision::new(Action::Stop, None)).map_err(sim_err)?;
     if !task_done(env, &plan.goal) {
