@@ -17,7 +17,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Args)]
 pub struct RecipeArgs {
     /// The recipe: cpu-3h (the 2-core CPU recipe), cpu-3h-depth (the same with the backbone also learning
-    /// depth), or smoke (seconds, on the embedded episodes).
+    /// depth), cpu-3h-oracle (the same on perfect vision: the vision bound), or smoke (seconds, on the
+    /// embedded episodes).
     #[arg(long, default_value = "cpu-3h")]
     pub preset: String,
     /// Run folder: vision/, et/, eval/ and recipe.json.
@@ -48,6 +49,10 @@ pub struct Preset {
     pub vision_channels: [usize; 4],
     /// `pretrain-vision --depth-weight` (0: the class loss alone).
     pub vision_depth_weight: f32,
+    /// `pretrain-vision --oracle`: no CNN, each cell's true class shares and depth (the vision bound; the
+    /// other vision settings unused). Left out of recipe.json when false, so older records still match.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub vision_oracle: bool,
     /// Trajectories per valid split whose features are cached for teacher-forced validation.
     pub valid_cache: usize,
     /// Processes that cache the train split (and render corrective rollouts) side by side.
@@ -78,6 +83,7 @@ impl Preset {
             vision_epochs: 5,
             vision_channels: [16, 32, 64, 64],
             vision_depth_weight: 0.0,
+            vision_oracle: false,
             valid_cache: 100,
             shards: 2,
             corrective_per_trajectory: 1,
@@ -96,6 +102,8 @@ impl Preset {
             // cpu-3h with a backbone that also learns each cell's depth: the candidate against the policy's
             // walks into walls (87 of 100 first failures on valid_seen are a blocked MoveAhead).
             "cpu-3h-depth" => Some(Preset { name: "cpu-3h-depth", vision_depth_weight: 1.0, ..cpu_3h }),
+            // cpu-3h on perfect vision: what the policy reaches when the backbone is no longer the limit.
+            "cpu-3h-oracle" => Some(Preset { name: "cpu-3h-oracle", vision_oracle: true, ..cpu_3h }),
             "smoke" => Some(Preset {
                 name: "smoke",
                 alfred: false,
@@ -144,12 +152,16 @@ pub fn stages(p: &Preset, out: &Path, seed: u64, alfred_root: Option<&Path>, eva
     let vision = path("vision");
     let channels = p.vision_channels.map(|c| c.to_string()).join(",");
     let valid = p.valid_splits.join(",");
-    let mut pretrain = vec![
-        "--out".into(), vision.clone(), "--split".into(), p.train_split.into(),
-        "--trajectories".into(), p.vision_trajectories.to_string(), "--frame-stride".into(), p.vision_frame_stride.to_string(),
-        "--epochs".into(), p.vision_epochs.to_string(), "--channels".into(), channels, "--seed".into(), seed.to_string(),
-        "--score-split".into(), p.valid_splits.last().copied().unwrap_or("valid_unseen").into(), "--cache".into(), valid.clone(), "-q".into(),
-    ];
+    let mut pretrain: Vec<String> = if p.vision_oracle {
+        vec!["--out".into(), vision.clone(), "--oracle".into(), "--cache".into(), valid.clone(), "-q".into()]
+    } else {
+        vec![
+            "--out".into(), vision.clone(), "--split".into(), p.train_split.into(),
+            "--trajectories".into(), p.vision_trajectories.to_string(), "--frame-stride".into(), p.vision_frame_stride.to_string(),
+            "--epochs".into(), p.vision_epochs.to_string(), "--channels".into(), channels, "--seed".into(), seed.to_string(),
+            "--score-split".into(), p.valid_splits.last().copied().unwrap_or("valid_unseen").into(), "--cache".into(), valid.clone(), "-q".into(),
+        ]
+    };
     if p.valid_cache > 0 {
         pretrain.extend(["--cache-limit".into(), p.valid_cache.to_string()]);
     }
@@ -226,7 +238,7 @@ struct Done {
 }
 
 pub fn run(a: &RecipeArgs) -> Result<()> {
-    let preset = Preset::named(&a.preset).with_context(|| format!("unknown recipe preset {:?} (cpu-3h, cpu-3h-depth, smoke)", a.preset))?;
+    let preset = Preset::named(&a.preset).with_context(|| format!("unknown recipe preset {:?} (cpu-3h, cpu-3h-depth, cpu-3h-oracle, smoke)", a.preset))?;
     let stages = stages(&preset, &a.out, a.seed, a.alfred_root.as_deref(), a.eval);
     if a.dry_run {
         for s in &stages {

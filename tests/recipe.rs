@@ -32,3 +32,16 @@ fn smoke_recipe_runs_every_stage_once() {
     assert_eq!(again.matches("skipped").count(), 5, "{again}");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// The vision bound's recipe is cpu-3h with only its vision stage swapped for the weightless oracle, and
+/// cpu-3h's record (recipe.json) is as it was, so runs made before the oracle still resume.
+#[test]
+fn the_oracle_recipe_is_cpu_3h_on_perfect_vision() {
+    use etclip::recipe::{stages, Preset};
+    let (cnn, oracle) = (Preset::named("cpu-3h").unwrap(), Preset::named("cpu-3h-oracle").unwrap());
+    let out = Path::new("runs/bound");
+    let (a, b) = (stages(&cnn, out, 1, None, true), stages(&oracle, out, 1, None, true));
+    assert_eq!(a[1..], b[1..]);
+    assert!(b[0].commands[0].iter().any(|w| w == "--oracle") && !a[0].commands[0].iter().any(|w| w == "--oracle"));
+    assert!(serde_json::to_value(&cnn).unwrap().get("vision_oracle").is_none());
+}
