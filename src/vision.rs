@@ -152,11 +152,10 @@ impl Backbone {
         let mut data = Vec::with_capacity(frames.len() * grid * grid * (classes + 1));
         for f in frames {
             let (w, h) = (f.width, f.height);
-            let counts = cell_counts(w, h, grid, classes, |p| f.rgb[3 * p] as usize);
+            let shares = cell_shares(w, h, grid, classes, |p| f.rgb[3 * p] as usize);
             let depths = cell_means(w, h, grid, |p| f.rgb[3 * p + 1] as f32 / 255.0);
-            for (cell, depth) in counts.chunks(classes).zip(depths) {
-                let total = cell.iter().sum::<usize>().max(1) as f32;
-                data.extend(cell.iter().map(|&n| n as f32 / total));
+            for (cell, depth) in shares.chunks(classes).zip(depths) {
+                data.extend_from_slice(cell);
                 data.push(depth);
             }
         }
@@ -203,9 +202,9 @@ pub fn resize_area_chw(f: &Frame, s: usize) -> Vec<f32> {
 /// patch edge names nothing).
 const MIN_CELL_SHARE: f32 = 0.02;
 
-/// Per cell of a `grid` x `grid` grid over a `width` x `height` image (row-major), how many of its pixels
-/// have each class (`classes` counts per cell); `class_at` gives a pixel's class, out of range counting as 0.
-fn cell_counts(width: usize, height: usize, grid: usize, classes: usize, class_at: impl Fn(usize) -> usize) -> Vec<usize> {
+/// Per cell of a `grid` x `grid` grid over a `width` x `height` image (row-major), the share of its pixels
+/// of each class (`classes` shares per cell); `class_at` gives a pixel's class, out of range counting as 0.
+fn cell_shares(width: usize, height: usize, grid: usize, classes: usize, class_at: impl Fn(usize) -> usize) -> Vec<f32> {
     let mut counts = vec![0usize; grid * grid * classes];
     for y in 0..height {
         let gy = y * grid / height;
@@ -215,9 +214,15 @@ fn cell_counts(width: usize, height: usize, grid: usize, classes: usize, class_a
         }
     }
     counts
+        .chunks(classes)
+        .flat_map(|cell| {
+            let total = cell.iter().sum::<usize>().max(1) as f32;
+            cell.iter().map(move |&n| n as f32 / total)
+        })
+        .collect()
 }
 
-/// Per cell (as [`cell_counts`]), the mean of `value_at` over its pixels.
+/// Per cell (as [`cell_shares`]), the mean of `value_at` over its pixels.
 fn cell_means(width: usize, height: usize, grid: usize, value_at: impl Fn(usize) -> f32) -> Vec<f32> {
     let mut sums = vec![(0f64, 0usize); grid * grid];
     for y in 0..height {
@@ -241,14 +246,8 @@ fn label_classes(inst: &InstanceMap) -> Vec<usize> {
 /// 7x7 semantic segmentation, exact from the simulator's instance segmentation.
 pub fn cell_labels(inst: &InstanceMap, grid: usize) -> Vec<Vec<(u32, f32)>> {
     let (class_of, classes) = (label_classes(inst), vocab().object_classes.len());
-    let counts = cell_counts(inst.width, inst.height, grid, classes, |p| class_of.get(inst.labels[p] as usize).copied().unwrap_or(0));
-    counts
-        .chunks(classes)
-        .map(|cell| {
-            let total = cell.iter().sum::<usize>().max(1) as f32;
-            cell.iter().enumerate().filter(|(_, &n)| n > 0).map(|(c, &n)| (c as u32, n as f32 / total)).collect()
-        })
-        .collect()
+    let shares = cell_shares(inst.width, inst.height, grid, classes, |p| class_of.get(inst.labels[p] as usize).copied().unwrap_or(0));
+    shares.chunks(classes).map(|cell| cell.iter().enumerate().filter(|(_, &w)| w > 0.0).map(|(c, &w)| (c as u32, w)).collect()).collect()
 }
 
 /// Depths beyond this count as this far (metres): past a few cells, distance no longer changes a move.

@@ -99,12 +99,13 @@ impl Experiment {
 
     /// Runs one stage unless its folder records it done (with the same command).
     fn stage(&self, name: &str, dir: &Path, args: Vec<String>, resume: Option<&str>, done: &mut Outcome) -> Result<bool> {
-        if dir.join(STAGE_FILE).exists() {
+        let record = dir.join(STAGE_FILE);
+        if record.exists() {
             let prior = stage_record(dir)?;
             if prior.command != args {
                 bail!(
                     "{}: stage {name} was made by `{}`, the preset now asks `{}`: use another --out, or delete the folder",
-                    dir.join(STAGE_FILE).display(),
+                    record.display(),
                     show(&prior.command),
                     show(&args)
                 );
@@ -142,7 +143,7 @@ impl Experiment {
             code_version: CODE_VERSION.into(),
             finished_unix_s: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()),
         };
-        std::fs::write(dir.join(STAGE_FILE), serde_json::to_string_pretty(&rec)? + "\n")?;
+        std::fs::write(&record, serde_json::to_string_pretty(&rec)? + "\n")?;
         done.ran.push(name.to_string());
         Ok(true)
     }
