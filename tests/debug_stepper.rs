@@ -1,6 +1,6 @@
 //! The debugger on the stub simulator: a scripted session through every command ends with eval's outcome,
-//! `back` restores an identical state, a trace replays without difference, and an edited trace is caught
-//! at the edited step.
+//! `back` restores an identical state, a step taken over is still shown to the policy, a trace replays
+//! without difference, and an edited trace is caught at the edited step.
 //!
 //! Episodes: the embedded `episodes/` when it has any, else ALFRED valid_seen (ALFRED_ROOT or
 //! ../shared/alfred); skips with a plain message when neither is there.
@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use etclip::agent::{self, Policy};
+use etclip::vocab::Action;
 use etclip::debug::command::parse;
 use etclip::debug::replay::{replay, replay_settings};
 use etclip::debug::Stepper;
@@ -140,6 +141,46 @@ fn back_returns_to_an_identical_state() {
         run(&mut s, "back 11");
         assert_eq!(s.state(), start, "{spec:?}: back to step 0 differs from the start");
     }
+}
+
+/// A policy whose state is the steps it has seen, as E.T.'s history is: its n-th answer is `LOOKS[n]`.
+struct Counting(usize);
+
+const LOOKS: [Action; 6] = [Action::RotateLeft, Action::LookDown, Action::RotateLeft, Action::LookUp, Action::RotateRight, Action::LookDown];
+
+impl Policy for Counting {
+    fn name(&self) -> String {
+        "counting".into()
+    }
+    fn reset(&mut self, _: &Episode) -> Result<(), agent::PolicyError> {
+        self.0 = 0;
+        Ok(())
+    }
+    fn act(&mut self, _: &agent::Observation<'_>) -> Result<agent::Decision, agent::PolicyError> {
+        self.0 += 1;
+        Ok(agent::Decision::new(LOOKS[(self.0 - 1) % LOOKS.len()], None))
+    }
+}
+
+/// The policy sees a step the user took over (E.T.'s history holds it): taking over with the policy's own
+/// action leaves the episode, and the policy's next steps, as they were.
+#[test]
+fn a_step_taken_over_is_still_shown_to_the_policy() {
+    let episode = episode_or_skip!();
+    let (mut env, _) = parts(&PolicySpec::Expert);
+    let mut policy = Counting(0);
+    let mut s = Stepper::new(&mut env, &mut policy, episode.clone(), None).unwrap();
+    run(&mut s, "step 6");
+    let at6 = s.state();
+    run(&mut s, "back 4");
+    let manual = run(&mut s, "act RotateLeft_90");
+    assert!(manual.contains("[manual; the policy chose RotateLeft_90]"), "{manual}");
+    run(&mut s, "step 3");
+    assert_eq!(s.state(), at6, "taking over step 2 with the policy's own action changed the episode");
+    // `back` over a manual step asks the policy there too.
+    run(&mut s, "back 3");
+    run(&mut s, "step 3");
+    assert_eq!(s.state(), at6, "back over a manual step lost the policy's place");
 }
 
 /// The expert's actions with a pixel-mask target (the lower half of the frame) for every interaction, so

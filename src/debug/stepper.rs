@@ -3,8 +3,9 @@
 //! Steps go through the same calls as `eval` (policy.reset + env.reset, then observe, act, env.step), and the
 //! outcome printed at the end is `eval::run_episode`'s own: the decisions taken are run through it once more,
 //! so the debugger and eval cannot disagree about an episode. `back` restores the scene and replays the
-//! decisions before the step it goes back to; the policy is asked again on its own steps so that its internal
-//! state (the expert's plan position, E.T.'s history) is what it was.
+//! decisions before the step it goes back to. The policy is asked on every step, a taken-over one too (its answer
+//! shown, then overridden), so that its internal state (the expert's plan position, E.T.'s history of frames and
+//! actions) holds every step the episode took, and `back` asks it again to restore that state.
 
 use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
@@ -130,8 +131,10 @@ impl<'a, S: Simulator> Stepper<'a, S> {
         Ok(self.policy.act(&obs)?)
     }
 
-    /// Executes a decision and reports it in one line.
-    fn execute(&mut self, decision: Decision, manual: bool) -> Result<String, StepError> {
+    /// Executes a decision and reports it in one line; `overridden` is the policy's own decision where the user
+    /// took over.
+    fn execute(&mut self, decision: Decision, overridden: Option<Decision>) -> Result<String, StepError> {
+        let manual = overridden.is_some();
         let before = match self.recorder {
             Some(_) => Some(Before::capture(self.env)?),
             None => None,
@@ -149,7 +152,7 @@ impl<'a, S: Simulator> Stepper<'a, S> {
         };
         let resolved = rec.object_id.as_ref().map(|id| format!(" -> {id}")).unwrap_or_default();
         let rewritten = if rec.decided != rec.action { format!(" (policy chose {})", rec.decided) } else { String::new() };
-        let who = if manual { " [manual]" } else { "" };
+        let who = overridden.map(|d| format!(" [manual; the policy chose {}]", d.action)).unwrap_or_default();
         let outcome = if rec.success { "ok".to_string() } else { format!("FAILED: {}", rec.error) };
         let mut line = format!(
             "step {}: {}{target}{resolved}{rewritten}{who}  {outcome}  goals {}/{}  subgoal {}",
@@ -208,7 +211,7 @@ impl<'a, S: Simulator> Stepper<'a, S> {
         let mut lines = Vec::new();
         for _ in 0..n {
             let d = self.decide()?;
-            lines.push(self.execute(d, false)?);
+            lines.push(self.execute(d, None)?);
             if self.env.end().is_some() || stop_when(self) {
                 break;
             }
@@ -229,11 +232,9 @@ impl<'a, S: Simulator> Stepper<'a, S> {
         }
         let mut notes = Vec::new();
         for t in replay {
-            if !t.manual {
-                let again = self.decide()?;
-                if again != t.decision {
-                    notes.push(format!("note: the policy now decides {} at step {} (was {}); replaying the original", again.action, self.t(), t.decision.action));
-                }
+            let again = self.decide()?;
+            if !t.manual && again != t.decision {
+                notes.push(format!("note: the policy now decides {} at step {} (was {}); replaying the original", again.action, self.t(), t.decision.action));
             }
             self.env_step(&t.decision)?;
             self.taken.push(t);
@@ -321,7 +322,10 @@ impl<'a, S: Simulator> Stepper<'a, S> {
                 self.policy_steps(usize::MAX, move |s| s.subgoal() != start)?
             }
             Command::Act(..) if self.env.end().is_some() => return Err(StepError::Usage(Self::ENDED.into())),
-            Command::Act(action, target) => self.execute(Decision::new(action, target), true)?,
+            Command::Act(action, target) => {
+                let chosen = self.decide()?;
+                self.execute(Decision::new(action, target), Some(chosen))?
+            }
             Command::Back(n) => self.back(n)?,
             Command::Show(topic) => self.show(topic),
             Command::Frame(prefix) => self.save_frame(prefix)?,
