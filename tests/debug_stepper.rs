@@ -9,7 +9,6 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use etclip::agent::{self, Policy};
-use etclip::vocab::Action;
 use etclip::debug::command::parse;
 use etclip::debug::replay::{replay, replay_settings};
 use etclip::debug::Stepper;
@@ -20,9 +19,13 @@ use etclip::loader::{self, default_alfred_root, Source};
 use etclip::policy::{self, PolicySpec};
 use etclip::sim::{Backend, PySim, SimConfig};
 use etclip::trace::Trace;
+use etclip::vocab::Action;
 
 #[path = "support/cli.rs"]
 mod cli;
+#[path = "support/scripted.rs"]
+mod scripted;
+use scripted::Scripted;
 
 const REPO: &str = env!("CARGO_MANIFEST_DIR");
 /// A valid_seen episode (121 expert steps, a heat task with slicing) used when no embedded episodes exist.
@@ -143,24 +146,8 @@ fn back_returns_to_an_identical_state() {
     }
 }
 
-/// A policy whose state is the steps it has seen, as E.T.'s history is: its n-th answer is `LOOKS[n]`.
-struct Counting(usize);
-
+/// Neighbouring answers differ, so a policy that missed a step answers differently after it.
 const LOOKS: [Action; 6] = [Action::RotateLeft, Action::LookDown, Action::RotateLeft, Action::LookUp, Action::RotateRight, Action::LookDown];
-
-impl Policy for Counting {
-    fn name(&self) -> String {
-        "counting".into()
-    }
-    fn reset(&mut self, _: &Episode) -> Result<(), agent::PolicyError> {
-        self.0 = 0;
-        Ok(())
-    }
-    fn act(&mut self, _: &agent::Observation<'_>) -> Result<agent::Decision, agent::PolicyError> {
-        self.0 += 1;
-        Ok(agent::Decision::new(LOOKS[(self.0 - 1) % LOOKS.len()], None))
-    }
-}
 
 /// The policy sees a step the user took over (E.T.'s history holds it): taking over with the policy's own
 /// action leaves the episode, and the policy's next steps, as they were.
@@ -168,7 +155,7 @@ impl Policy for Counting {
 fn a_step_taken_over_is_still_shown_to_the_policy() {
     let episode = episode_or_skip!();
     let (mut env, _) = parts(&PolicySpec::Expert);
-    let mut policy = Counting(0);
+    let mut policy = Scripted(LOOKS.to_vec(), 0);
     let mut s = Stepper::new(&mut env, &mut policy, episode.clone(), None).unwrap();
     run(&mut s, "step 6");
     let at6 = s.state();

@@ -6,9 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use etclip::agent::{Decision, Observation, Policy, PolicyError, Sight};
 use etclip::env::{AlfredEnv, EnvSettings};
-use etclip::episode::Episode;
 use etclip::eval::{run_eval, EpisodeResult, InProcess, Status};
 use etclip::loader::{self, default_alfred_root, EpisodeRef, Source};
 use etclip::policy::ExpertPolicy;
@@ -16,6 +14,10 @@ use etclip::report::{read_results, ResultsFile, Summary};
 use etclip::sim::{Backend, InstanceMap, Metadata, PySim, SimConfig};
 use etclip::sim::fake::FakeSim;
 use etclip::vocab::Action;
+
+#[path = "support/scripted.rs"]
+mod scripted;
+use scripted::Scripted;
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -147,29 +149,6 @@ fn results_file_appends_and_reads_back_for_resume() {
         "the expert's one action, then stop"
     );
     std::fs::remove_dir_all(&d).unwrap();
-}
-
-/// Plays fixed actions, then stops.
-struct Scripted(Vec<Action>, usize);
-
-impl Policy for Scripted {
-    fn name(&self) -> String {
-        "scripted".into()
-    }
-    fn reset(&mut self, _: &Episode) -> Result<(), PolicyError> {
-        self.1 = 0;
-        Ok(())
-    }
-    fn act(&mut self, _: &Observation<'_>) -> Result<Decision, PolicyError> {
-        self.1 += 1;
-        Ok(Decision::new(
-            self.0.get(self.1 - 1).copied().unwrap_or(Action::Stop),
-            None,
-        ))
-    }
-    fn sight(&self) -> Option<Sight> {
-        None
-    }
 }
 
 #[test]
