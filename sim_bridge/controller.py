@@ -55,6 +55,23 @@ def _off_the_floor(lo, hi, reachable) -> list:
     return parts
 
 
+def _cut_out(parts, hole_lo, hole_hi) -> list:
+    """Parts less a vertical shaft over the hole's xz rectangle (up to four pieces around it per part)."""
+    out = []
+    for lo, hi in parts:
+        if not (hole_lo[0] < hi[0] and lo[0] < hole_hi[0] and hole_lo[2] < hi[2] and lo[2] < hole_hi[2]):
+            out.append((lo, hi))
+            continue
+        x0, x1 = max(lo[0], hole_lo[0]), min(hi[0], hole_hi[0])
+        for plo_x, phi_x, plo_z, phi_z in ((lo[0], x0, lo[2], hi[2]), (x1, hi[0], lo[2], hi[2]),
+                                           (x0, x1, lo[2], max(lo[2], hole_lo[2])), (x0, x1, min(hi[2], hole_hi[2]), hi[2])):
+            if phi_x - plo_x > 1e-6 and phi_z - plo_z > 1e-6:
+                plo, phi = lo.copy(), hi.copy()
+                plo[0], phi[0], plo[2], phi[2] = plo_x, phi_x, plo_z, phi_z
+                out.append((plo, phi))
+    return out
+
+
 class DepthFormat:
     """ai2thor.server.DepthFormat."""
 
@@ -410,6 +427,7 @@ class Controller:
         of static rows; built once per world version."""
         w = self._world
         rows, ids, where, static_rows = [], [], {}, 0
+        sinks = [(s.lo, s.hi) for s in w.objects.values() if s.static and s.type == "Sink"]
         for k, t in enumerate(templates):
             if t["isSliced"]:
                 continue
@@ -426,6 +444,10 @@ class Controller:
                     else:
                         hi[axis] = lo[axis] + depth
                 parts = _off_the_floor(lo, hi, w.scene.reachable)
+                if o.type == "CounterTop":  # THOR's worktop has a hole where a sink sits in it
+                    for s_lo, s_hi in sinks:
+                        if s_lo[1] < hi[1] and lo[1] < s_hi[1]:
+                            parts = _cut_out(parts, s_lo, s_hi)
                 where[k] = len(ids)
                 for plo, phi in parts:
                     c, size = (plo + phi) / 2, phi - plo

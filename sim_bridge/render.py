@@ -67,6 +67,8 @@ PARTS = {
     "shelf": [(-0.95, 0.0, 0.0, 0.05, 1.0, 1.0), (0.95, 0.0, 0.0, 0.05, 1.0, 1.0)]
     + [(0.0, y, 0.0, 0.9, 0.05, 1.0) for y in (-0.95, -0.3, 0.35, 0.95)],
     "toilet": [(0.0, -0.35, 0.2, 0.7, 0.65, 0.8), (0.0, 0.3, -0.8, 0.9, 0.7, 0.2)],
+    # A rim around an open top: what lies in a sink's or a bathtub's basin (a slab inside it) shows from above.
+    "tub": [(sx * 0.93, 0.0, 0.0, 0.07, 1.0, 1.0) for sx in (-1, 1)] + [(0.0, 0.0, sz * 0.93, 0.86, 1.0, 0.07) for sz in (-1, 1)],
 }
 
 # class -> (shape, colour A, colour B, pattern, pattern parameter[, parts]).
@@ -76,7 +78,7 @@ STYLES = {
     "ArmChair": (BOX, (150, 50, 60), (120, 35, 45), CHECKER, 6.0, "sofa"),
     "BaseballBat": (ROD, (195, 150, 90), (40, 40, 40), LONG, 0.55),
     "BasketBall": (ELLIPSOID, (230, 110, 30), (40, 30, 20), VSTRIPES, 2.0),
-    "Bathtub": (BOX, (225, 235, 245), (150, 170, 190), FRAME, 0.15),
+    "Bathtub": (BOX, (225, 235, 245), (95, 140, 175), FRAME, 0.15, "tub"),
     "BathtubBasin": (BOX, (225, 232, 240), (200, 210, 220), SOLID, 0.0),
     "Bed": (BOX, (90, 110, 170), (245, 245, 245), FRAME, 0.15, "bed"),
     "Book": (BOX, (160, 40, 40), (240, 230, 200), FRAME, 0.15),
@@ -135,7 +137,7 @@ STYLES = {
     "SaltShaker": (CYLINDER, (245, 245, 245), (160, 160, 170), TOP, 0.5),
     "Shelf": (BOX, (190, 170, 140), (150, 130, 100), SOLID, 0.0, "shelf"),
     "SideTable": (BOX, (100, 70, 50), (200, 190, 170), TOP, 0.8, "table"),
-    "Sink": (BOX, (120, 130, 140), (210, 215, 220), FRAME, 0.15),
+    "Sink": (BOX, (120, 130, 140), (210, 215, 220), FRAME, 0.15, "tub"),
     "SinkBasin": (BOX, (150, 155, 165), (130, 135, 145), SOLID, 0.0),
     "SoapBar": (ELLIPSOID, (240, 200, 220), (255, 255, 255), SOLID, 0.0),
     "SoapBottle": (CYLINDER, (230, 120, 190), (250, 250, 250), BAND, 0.3),
@@ -270,14 +272,19 @@ class Room:
             clear |= (np.abs(gx - cx) <= clearance) & (np.abs(gz - cz) <= clearance)
         furnished = np.zeros((nx, nz), bool)
         bottom = np.full((nx, nz), np.inf)  # lowest box bottom over each cell
+        grounded = np.zeros((nx, nz), bool)  # a cell some part of a box on the floor stands in
+        h = cell / 2
         for (fx0, fz0, fx1, fz1), y in zip(feet, bottoms):
             furnished |= (gx >= fx0 - cell) & (gx <= fx1 + cell) & (gz >= fz0 - cell) & (gz <= fz1 + cell)
             under = (gx >= fx0) & (gx <= fx1) & (gz >= fz0) & (gz <= fz1)
             bottom[under] = np.minimum(bottom[under], y)
+            if y - floor_y <= 0.2:
+                grounded |= (gx + h > fx0) & (gx - h < fx1) & (gz + h > fz0) & (gz - h < fz1)
         walls = ~clear & ~furnished
-        # a plinth where the lowest box floats at worktop height (not a wall cabinet's); its top in cm
+        # a plinth where the lowest box floats at worktop height (not a wall cabinet's), and no cabinet or
+        # drawer below it would be hidden in it; its top in cm
         lift = bottom - floor_y
-        tops = np.where(~clear & (lift > 0.2) & (lift < 1.1), np.round(bottom * 100), 0)
+        tops = np.where(~clear & ~grounded & (lift > 0.2) & (lift < 1.1), np.round(bottom * 100), 0)
 
         blocks = [r[:4] for r in rectangles(walls.astype(int), lo, cell)]
         plinths = [(*r[:4], r[4] / 100) for r in rectangles(tops.astype(int), lo, cell)]

@@ -7,7 +7,7 @@
 //! metadata). How a decision's target becomes an objectId is `env`'s job.
 
 use crate::episode::Episode;
-use crate::sim::{Frame, Metadata};
+use crate::sim::{Frame, InstanceMap, Metadata};
 use crate::timing::Timing;
 use crate::vocab::Action;
 
@@ -43,6 +43,14 @@ impl Mask {
         Mask { width, height, pixels }
     }
 
+    /// The object's pixels in an instance segmentation, what a perfect detector would give for it
+    /// (empty when the frame hides it).
+    pub fn of_instance(map: &InstanceMap, object_id: &str) -> Mask {
+        let k = map.label_of(object_id).map(|k| k as u32);
+        let pixels = map.labels.iter().map(|&l| Some(l) == k).collect();
+        Mask { width: map.width, height: map.height, pixels }
+    }
+
     pub fn count(&self) -> usize {
         self.pixels.iter().filter(|&&p| p).count()
     }
@@ -64,8 +72,12 @@ impl Mask {
 pub enum Target {
     /// A pixel mask, resolved by IoU over the instance segmentation (ALFRED's va_interact).
     Mask(Mask),
-    /// An object class name from `vocab.json` `object_classes`, resolved by E.T.'s instance rule.
+    /// An object class name from `vocab.json` `object_classes`, resolved by the env's
+    /// [`crate::env::InstanceRule`].
     Class(String),
+    /// That instance's pixels in the current frame, as a perfect detector would mask it, resolved by IoU
+    /// like any mask: the mask ceiling (an instance the frame hides gives an empty mask).
+    InstanceMask(String),
     /// An exact THOR objectId (expert replay).
     ObjectId(String),
 }

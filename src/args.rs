@@ -7,9 +7,9 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 
-use crate::env::{EnvSettings, StepCount};
+use crate::env::{EnvSettings, InstanceRule, StepCount};
 use crate::loader::{default_alfred_root, Source};
-use crate::policy::PolicySpec;
+use crate::policy::{ExpertTargets, PolicySpec};
 use crate::sim::Backend;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -98,6 +98,11 @@ pub struct PolicyArgs {
     /// Seed of the random policy.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// How the expert names its targets: id (its plan's objectIds), class (the ceiling of a class-naming
+    /// policy such as E.T.), mask (the instance's pixels: the ceiling of a perfect detector).
+    #[arg(long, value_enum, value_name = "id|class|mask")]
+    pub targets: Option<ExpertTargets>,
+
     /// KEY=VALUE for your agent's constructor (VALUE read as JSON when it parses, else as a string); repeatable.
     #[arg(long = "policy-arg", value_name = "KEY=VALUE", value_parser = parse_policy_arg)]
     pub policy_args: Vec<(String, serde_json::Value)>,
@@ -112,6 +117,12 @@ pub struct PolicyArgs {
 impl PolicyArgs {
     pub fn spec(&self) -> Result<PolicySpec, String> {
         let mut spec = PolicySpec::parse(&self.policy, self.seed);
+        if let Some(t) = self.targets {
+            let PolicySpec::Expert(targets) = &mut spec else {
+                return Err(format!("--targets is for the expert, not {}", self.policy));
+            };
+            *targets = t;
+        }
         match &mut spec {
             PolicySpec::External(agent) => {
                 agent.args.extend(self.policy_args.iter().cloned());
@@ -152,6 +163,10 @@ pub struct EnvArgs {
     /// Turn off E.T.'s Sink -> SinkBasin fix in mask resolution.
     #[arg(long)]
     pub no_basin_fix: bool,
+    /// How a class target picks its instance: valid-for-action (what a detector plus va_interact gives on
+    /// THOR, the action's own preconditions first) or pixels-only (E.T.'s rule over the stub's pixels alone).
+    #[arg(long, value_enum, default_value = "valid-for-action")]
+    pub instance_rule: InstanceRule,
 }
 
 impl EnvArgs {
@@ -165,7 +180,7 @@ impl EnvArgs {
             },
             obstruction_fix: self.obstruction_fix,
             basin_fix: !self.no_basin_fix,
-            ..EnvSettings::default()
+            instance_rule: self.instance_rule,
         }
     }
 }
@@ -206,6 +221,7 @@ mod tests {
         let args = |policy: &str, oracle: bool| PolicyArgs {
             policy: policy.into(),
             seed: 0,
+            targets: None,
             policy_args: vec![("k".into(), json!([1, 2]))],
             oracle,
             decision_timeout: 5.0,
@@ -214,5 +230,9 @@ mod tests {
         assert_eq!((a.args["k"].clone(), a.oracle, a.decision_timeout_s), (json!([1, 2]), true, 5.0));
         let e = args("expert", false).spec().unwrap_err();
         assert!(e.contains("--policy-arg") && e.contains("expert"), "{e}");
+        let targets = |policy: &str, t| PolicyArgs { targets: Some(t), policy_args: vec![], ..args(policy, false) };
+        assert_eq!(targets("expert", ExpertTargets::Class).spec(), Ok(PolicySpec::Expert(ExpertTargets::Class)));
+        let e = targets("random", ExpertTargets::Mask).spec().unwrap_err();
+        assert!(e.contains("--targets is for the expert"), "{e}");
     }
 }

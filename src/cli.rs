@@ -26,6 +26,8 @@ pub enum Command {
     Eval(EvalArgs),
     /// Join the run folders of an evaluation's shards into one (results.jsonl, summary.json).
     Merge(crate::merge::MergeArgs),
+    /// Why a run's episodes failed: the first refused step of each, grouped by action, reason and class.
+    Failures(crate::failures::FailuresArgs),
     /// Write ALFRED's leaderboard submission from the runs of tests_seen and tests_unseen.
     ExportLeaderboard(crate::leaderboard::LeaderboardArgs),
     /// Generate new ALFRED-format tasks with a planner expert; writes traj_data files and splits.json.

@@ -16,7 +16,8 @@ use serde_json::{json, Value};
 
 use crate::agent::{Decision, Mask, Observation, Sight, Target};
 use crate::episode::Episode;
-use crate::sim::{Frame, InstanceMap, Metadata, SimError, Simulator};
+use crate::episode::Vec3;
+use crate::sim::{Frame, InstanceMap, Metadata, ObjectMeta, SimError, Simulator};
 use crate::vocab::Action;
 
 /// How steps are counted for path-length weighting.
@@ -45,14 +46,24 @@ pub struct EnvSettings {
 }
 
 /// Class target -> instance.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum InstanceRule {
-    /// E.T.: same class as the last interaction -> the instance whose mask centroid
-    /// is nearest the last interaction mask's centroid; otherwise the largest
-    /// visible instance (E.T. takes the highest detector score; ground-truth
-    /// segmentation has no scores, so size stands in).
-    EtNearestElseLargest,
+    /// What a perfect class detector plus ALFRED's `va_interact` would give on THOR. The candidates are the
+    /// class's instances that THOR could act on (interactive, not held) and that the frame shows or THOR's
+    /// metadata calls visible (a stub frame can hide a thin or tucked-in object that THOR counts visible).
+    /// They are ordered: those whose state admits the action first (an open receptacle for PutObject, a
+    /// closed openable one for OpenObject, a sliceable one for SliceObject...), then THOR-visible ones, then
+    /// shown ones; then E.T.'s rule: the same class as the last interaction gives the instance nearest that
+    /// one (the drawer just opened); else the one the agent faces (the shown instance whose centroid is
+    /// nearest the frame's centre, a hidden one by its direction). Sink and Bathtub give their basin.
+    ValidForAction,
+    /// E.T.'s rule over pixels alone: same class as the last interaction -> the instance whose mask centroid
+    /// is nearest the last interaction mask's centroid; otherwise the largest visible instance (E.T. takes
+    /// the highest detector score; ground-truth segmentation has no scores, so size stands in). Its mask then
+    /// goes through `va_interact`. Rims, held objects and closed drawers compete with what the action needs.
+    #[serde(rename = "et_nearest_else_largest")]
+    PixelsOnly,
 }
 
 impl Default for EnvSettings {
@@ -63,7 +74,7 @@ impl Default for EnvSettings {
             step_count: StepCount::Alfred,
             obstruction_fix: false,
             basin_fix: true,
-            instance_rule: InstanceRule::EtNearestElseLargest,
+            instance_rule: InstanceRule::ValidForAction,
         }
     }
 }
@@ -120,8 +131,8 @@ pub struct AlfredEnv<S: Simulator> {
     end: Option<EndReason>,
     last_action: Option<Action>,
     last_success: bool,
-    /// Class and mask centroid of the last class-targeted interaction.
-    last_interaction: Option<(String, (f64, f64))>,
+    /// The last class-targeted interaction, for E.T.'s same-class rule.
+    last_interaction: Option<LastInteraction>,
 }
 
 impl<S: Simulator> AlfredEnv<S> {
@@ -286,6 +297,41 @@ impl<S: Simulator> AlfredEnv<S> {
 /// A refused step: ALFRED's failure message.
 type Refusal = Result<(), String>;
 
+/// The last class-targeted interaction: its class, the instance it reached and its mask's centroid.
+#[derive(Debug, Clone)]
+struct LastInteraction {
+    class: String,
+    object_id: Option<String>,
+    centroid: (f64, f64),
+}
+
+/// One instance a class target may reach, with what orders it.
+struct Candidate {
+    id: String,
+    /// The action's preconditions on the object's own state hold.
+    fits: bool,
+    /// THOR's metadata calls it visible: THOR will let the action reach it.
+    visible: bool,
+    /// It has pixels in the frame.
+    shown: bool,
+    rank: f64,
+    centroid: Option<(f64, f64)>,
+}
+
+/// Whether an object's state admits the action: what THOR would refuse it for, read from its metadata.
+fn admits(action: Action, o: &ObjectMeta) -> bool {
+    match action {
+        Action::PickupObject => o.pickupable,
+        Action::PutObject => o.receptacle && (!o.openable || o.is_open),
+        Action::OpenObject => o.openable && !o.is_open,
+        Action::CloseObject => o.openable && o.is_open,
+        Action::ToggleObjectOn => o.toggleable && !o.is_toggled,
+        Action::ToggleObjectOff => o.toggleable && o.is_toggled,
+        Action::SliceObject => o.sliceable && !o.is_sliced,
+        _ => true,
+    }
+}
+
 impl<S: Simulator> AlfredEnv<S> {
     /// E.T.'s `obstruction_detection`: MoveAhead after a failed THOR action turns instead.
     fn obstruction_fixed(&self, d: &Decision) -> Action {
@@ -312,7 +358,7 @@ impl<S: Simulator> AlfredEnv<S> {
         rec: &mut StepRecord,
     ) -> Result<Refusal, SimError> {
         let object_id = if action.is_interaction() {
-            match self.resolve(target)? {
+            match self.resolve(action, target)? {
                 Ok(id) => Some(id),
                 Err(reason) => return Ok(Err(reason)),
             }
@@ -470,50 +516,121 @@ impl<S: Simulator> AlfredEnv<S> {
         Ok(self.instances.as_ref().expect("just filled"))
     }
 
-    /// Target -> objectId: exact ids pass through, class targets pick an instance
-    /// mask (E.T.'s rule), masks resolve by IoU (va_interact).
-    fn resolve(&mut self, target: Option<&Target>) -> Result<Result<String, String>, SimError> {
+    /// Target -> objectId: exact ids pass through, masks resolve by IoU (va_interact), an instance's own
+    /// mask is a perfect detector's, class targets pick an instance by the [`InstanceRule`].
+    fn resolve(&mut self, action: Action, target: Option<&Target>) -> Result<Result<String, String>, SimError> {
         match target {
             None => Ok(Err("interaction without a target".into())),
             Some(Target::ObjectId(id)) => Ok(Ok(id.clone())),
             Some(Target::Mask(mask)) => self.resolve_mask(mask),
-            Some(Target::Class(class)) => {
-                let Some(mask) = self.class_mask(class)? else {
-                    return Ok(Err(format!("no visible instance of class {class}")));
-                };
-                if let Some(c) = mask.centroid() {
-                    self.last_interaction = Some((class.clone(), c));
-                }
+            Some(Target::InstanceMask(id)) => {
+                let mask = Mask::of_instance(self.instance_map()?, id);
                 self.resolve_mask(&mask)
             }
+            Some(Target::Class(class)) => match self.settings.instance_rule {
+                InstanceRule::ValidForAction => self.class_instance(action, class),
+                InstanceRule::PixelsOnly => {
+                    let Some(mask) = self.class_mask(class)? else {
+                        return Ok(Err(format!("no visible instance of class {class}")));
+                    };
+                    if let Some(c) = mask.centroid() {
+                        self.last_interaction =
+                            Some(LastInteraction { class: class.clone(), object_id: None, centroid: c });
+                    }
+                    self.resolve_mask(&mask)
+                }
+            },
         }
     }
 
-    /// E.T.'s instance choice among the visible instances of a class (class =
+    /// [`InstanceRule::ValidForAction`].
+    fn class_instance(&mut self, action: Action, class: &str) -> Result<Result<String, String>, SimError> {
+        let map = self.instance_map()?.clone();
+        let (pixels, centroids) = map.pixel_stats();
+        let held = self.meta.held();
+        let last = self.last_interaction.as_ref().filter(|l| l.class == class);
+        let last_pos = last.and_then(|l| l.object_id.as_deref()).and_then(|id| self.meta.object(id)).map(|o| o.position);
+        let view = self.view_axis();
+        let eye = self.eye();
+        let mut candidates: Vec<Candidate> = self
+            .meta
+            .objects
+            .iter()
+            .filter(|o| type_of(&o.object_id) == class && Some(o.object_id.as_str()) != held && o.is_interactive())
+            .filter_map(|o| {
+                let k = map.label_of(&o.object_id);
+                let shown = k.map_or(0, |k| pixels[k]);
+                (shown > 0 || o.visible).then(|| {
+                    let centroid = k.and_then(|k| centroids[k]);
+                    let d = o.position.sub(eye);
+                    let off_axis = 1.0 - d.dot(view) / d.norm().max(1e-9);
+                    // E.T.'s same-class rule: nearest the last instance (in the world: its mask may be gone).
+                    // Otherwise the one the agent faces: shown ones by their centroid's distance from the
+                    // frame's centre, hidden ones after them by their direction's.
+                    let rank = match (last, last_pos) {
+                        (Some(_), Some(p)) => o.position.sub(p).norm(),
+                        (Some(l), None) => centroid.map_or(f64::MAX, |(x, y)| {
+                            (x - l.centroid.0).powi(2) + (y - l.centroid.1).powi(2)
+                        }),
+                        (None, _) => match centroid {
+                            Some((x, y)) => ((x / map.width as f64 - 0.5).powi(2) + (y / map.height as f64 - 0.5).powi(2)).sqrt(),
+                            None => 1.0 + off_axis,
+                        },
+                    };
+                    Candidate { id: o.object_id.clone(), fits: admits(action, o), visible: o.visible, shown: shown > 0, rank, centroid }
+                })
+            })
+            .collect();
+        // Stable: ties keep THOR's object order.
+        candidates.sort_by(|a, b| {
+            (b.fits, b.visible, b.shown).cmp(&(a.fits, a.visible, a.shown)).then(a.rank.total_cmp(&b.rank))
+        });
+        let Some(best) = candidates.first() else {
+            return Ok(Err(format!("no visible instance of class {class}")));
+        };
+        let mut id = best.id.clone();
+        if self.settings.basin_fix && matches!(class, "Sink" | "Bathtub") {
+            let basin = format!("{}|{class}Basin", id.split("|").take(4).collect::<Vec<_>>().join("|"));
+            if candidates.iter().any(|c| c.id == basin) {
+                id = basin;
+            }
+        }
+        let centroid = best.centroid.unwrap_or((map.width as f64 / 2.0, map.height as f64 / 2.0));
+        self.last_interaction = Some(LastInteraction { class: class.to_string(), object_id: Some(id.clone()), centroid });
+        Ok(Ok(id))
+    }
+
+    /// The camera's position (THOR's eye is 0.675 m above the agent's reported y).
+    fn eye(&self) -> Vec3 {
+        let p = self.meta.agent.position;
+        Vec3 { x: p.x, y: p.y + 0.675, z: p.z }
+    }
+
+    /// The unit view direction: yaw 0 looks along +z, 90 along +x; a positive horizon looks down.
+    fn view_axis(&self) -> Vec3 {
+        let (yaw, pitch) = (self.meta.agent.rotation.y.to_radians(), self.meta.agent.camera_horizon.to_radians());
+        Vec3 { x: yaw.sin() * pitch.cos(), y: -pitch.sin(), z: yaw.cos() * pitch.cos() }
+    }
+
+    /// E.T.'s instance choice among the shown instances of a class (class =
     /// the objectId's first field, so "Sink" covers the basin and "Apple" the slices).
     fn class_mask(&mut self, class: &str) -> Result<Option<Mask>, SimError> {
         let last = self.last_interaction.clone();
         let map = self.instance_map()?;
-        let labels: Vec<usize> = (0..map.ids.len())
-            .filter(|&k| map.ids[k].as_deref().is_some_and(|id| type_of(id) == class))
-            .collect();
-        let masks: Vec<Mask> = labels
-            .iter()
-            .map(|&k| Mask {
-                width: map.width,
-                height: map.height,
-                pixels: map.labels.iter().map(|&l| l as usize == k).collect(),
-            })
+        let masks: Vec<Mask> = (0..map.ids.len())
+            .filter_map(|k| map.ids[k].as_deref().filter(|id| type_of(id) == class))
+            .map(|id| Mask::of_instance(map, id))
             .filter(|m| m.count() > 0)
             .collect();
         let chosen = match last {
-            Some((c, (lx, ly))) if c == class => masks.into_iter().min_by(|a, b| {
-                let d = |m: &Mask| {
-                    m.centroid()
-                        .map_or(f64::MAX, |(x, y)| (x - lx).powi(2) + (y - ly).powi(2))
-                };
-                d(a).total_cmp(&d(b))
-            }),
+            Some(LastInteraction { class: c, centroid: (lx, ly), .. }) if c == class => {
+                masks.into_iter().min_by(|a, b| {
+                    let d = |m: &Mask| {
+                        m.centroid().map_or(f64::MAX, |(x, y)| (x - lx).powi(2) + (y - ly).powi(2))
+                    };
+                    d(a).total_cmp(&d(b))
+                })
+            }
             _ => masks.into_iter().rev().max_by_key(Mask::count),
         };
         Ok(chosen)

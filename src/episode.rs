@@ -27,6 +27,18 @@ pub struct Vec3 {
     pub z: f64,
 }
 
+impl Vec3 {
+    pub fn sub(self, o: Vec3) -> Vec3 {
+        Vec3 { x: self.x - o.x, y: self.y - o.y, z: self.z - o.z }
+    }
+    pub fn dot(self, o: Vec3) -> f64 {
+        self.x * o.x + self.y * o.y + self.z * o.z
+    }
+    pub fn norm(self) -> f64 {
+        self.dot(self).sqrt()
+    }
+}
+
 /// The largest magnitude a position (metres) or angle (degrees) may have.
 /// THOR's rooms span about 10 m; anything past this is a corrupt file, and
 /// would otherwise fail far away (the simulator's two-decimal objectIds).

@@ -67,7 +67,8 @@ pub struct EpisodeResult {
     /// Decisions taken (stop included).
     pub decisions: usize,
     pub fails: usize,
-    /// The first refused step: "t=<step> <action> <objectId>: <reason>".
+    /// The first refused step: "t=<step> <action> <objectId>: <reason>", where the target did not resolve
+    /// the class or the instance it aimed at in place of the objectId.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub first_failure: Option<String>,
     /// Leading decisions whose action is the expert's (`plan.low_actions`, then stop; targets not compared):
@@ -268,7 +269,7 @@ impl InteractionCount {
         self.counts.refused += usize::from(!rec.success);
         let aimed = match &decision.target {
             Some(crate::agent::Target::Class(c)) => Some(c.as_str()),
-            Some(crate::agent::Target::ObjectId(id)) => Some(id_class(id)),
+            Some(crate::agent::Target::ObjectId(id) | crate::agent::Target::InstanceMask(id)) => Some(id_class(id)),
             _ => rec.object_id.as_deref().map(id_class),
         };
         if let (Some(expert), Some(c)) = (&self.expert, aimed) {
@@ -318,13 +319,13 @@ pub fn run_episode<S: Simulator>(
     while env.end().is_none() {
         let (decision, rec) = policy_step(env, policy, sight, &mut timing)?;
         if !rec.success && first_failure.is_none() {
-            first_failure = Some(format!(
-                "t={} {} {}: {}",
-                rec.t,
-                rec.action,
-                rec.object_id.as_deref().unwrap_or(""),
-                rec.error
-            ));
+            // What the step reached, else what it aimed at (a class, or the instance whose mask it gave).
+            let aimed = match (&rec.object_id, &decision.target) {
+                (Some(id), _) => id.as_str(),
+                (None, Some(crate::agent::Target::Class(c) | crate::agent::Target::InstanceMask(c))) => c.as_str(),
+                _ => "",
+            };
+            first_failure = Some(format!("t={} {} {aimed}: {}", rec.t, rec.action, rec.error));
         }
         on_expert.update(rec.t, rec.decided);
         interactions.update(&decision, &rec);

@@ -12,6 +12,7 @@ pub mod env;
 pub mod episode;
 pub mod eval;
 pub mod experiment;
+pub mod failures;
 pub mod leaderboard;
 pub mod loader;
 pub mod merge;

@@ -75,6 +75,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             eval_cmd(&settings, args.quiet)
         }
+        Command::Failures(args) => {
+            print!("{}", etclip::failures::command(&args)?);
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Merge(args) => {
             let summary = merge::command(&args)?;
             print!("{}", summary.markdown());

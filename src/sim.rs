@@ -134,6 +134,28 @@ pub struct InstanceMap {
     pub ids: Vec<Option<String>>,
 }
 
+impl InstanceMap {
+    /// The label whose colour is this object's.
+    pub fn label_of(&self, object_id: &str) -> Option<usize> {
+        self.ids.iter().position(|id| id.as_deref() == Some(object_id))
+    }
+
+    /// Per label, its pixel count and the centroid (x, y) of its pixels.
+    pub fn pixel_stats(&self) -> (Vec<usize>, Vec<Option<(f64, f64)>>) {
+        let n = self.ids.len();
+        let (mut count, mut sx, mut sy) = (vec![0usize; n], vec![0.0f64; n], vec![0.0f64; n]);
+        for (i, &l) in self.labels.iter().enumerate() {
+            let l = l as usize;
+            count[l] += 1;
+            sx[l] += (i % self.width) as f64;
+            sy[l] += (i / self.width) as f64;
+        }
+        let centroids =
+            (0..n).map(|k| (count[k] > 0).then(|| (sx[k] / count[k] as f64, sy[k] / count[k] as f64))).collect();
+        (count, centroids)
+    }
+}
+
 /// Depth as THOR's `depth_frame`: z-depth in metres, row-major HxW.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DepthMap {

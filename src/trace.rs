@@ -76,6 +76,8 @@ pub enum TargetSource {
     Class,
     /// An objectId, used as is.
     ObjectId,
+    /// An instance's own pixels (a perfect detector's mask), resolved by IoU; the trace's object_id.
+    InstanceMask,
 }
 
 impl TargetSource {
@@ -85,6 +87,7 @@ impl TargetSource {
             TargetSource::Mask => "mask",
             TargetSource::Class => "class",
             TargetSource::ObjectId => "objectId",
+            TargetSource::InstanceMask => "instanceMask",
         }
     }
 }

@@ -16,7 +16,7 @@ use etclip::env::{AlfredEnv, EnvSettings};
 use etclip::episode::Episode;
 use etclip::eval::EpisodeResult;
 use etclip::loader::{self, default_alfred_root, Source};
-use etclip::policy::{self, PolicySpec};
+use etclip::policy::{self, ExpertTargets, PolicySpec};
 use etclip::sim::{Backend, PySim, SimConfig};
 use etclip::trace::Trace;
 use etclip::vocab::Action;
@@ -125,7 +125,7 @@ fn scripted_session_through_every_command_ends_with_evals_outcome() {
 #[test]
 fn back_returns_to_an_identical_state() {
     let episode = episode_or_skip!();
-    for spec in [PolicySpec::Expert, PolicySpec::Random { seed: 3 }] {
+    for spec in [PolicySpec::Expert(ExpertTargets::Id), PolicySpec::Random { seed: 3 }] {
         let (mut env, mut policy) = parts(&spec);
         let mut s = Stepper::new(&mut env, policy.as_mut(), episode.clone(), None).unwrap();
         let start = s.state();
@@ -154,7 +154,7 @@ const LOOKS: [Action; 6] = [Action::RotateLeft, Action::LookDown, Action::Rotate
 #[test]
 fn a_step_taken_over_is_still_shown_to_the_policy() {
     let episode = episode_or_skip!();
-    let (mut env, _) = parts(&PolicySpec::Expert);
+    let (mut env, _) = parts(&PolicySpec::Expert(ExpertTargets::Id));
     let mut policy = Scripted(LOOKS.to_vec(), 0);
     let mut s = Stepper::new(&mut env, &mut policy, episode.clone(), None).unwrap();
     run(&mut s, "step 6");
@@ -195,10 +195,10 @@ fn trace_replays_on_the_stub_without_difference_and_edits_are_caught() {
     let episode = episode_or_skip!();
     let dir = temp_dir("debug-replay");
     let masked: Box<dyn Policy> = Box::new(MaskedExpert(policy::ExpertPolicy::new()));
-    let policies = [("expert", parts(&PolicySpec::Expert).1), ("random", parts(&PolicySpec::Random { seed: 1 }).1), ("masked", masked)];
+    let policies = [("expert", parts(&PolicySpec::Expert(ExpertTargets::Id)).1), ("random", parts(&PolicySpec::Random { seed: 1 }).1), ("masked", masked)];
     for (name, mut policy) in policies {
         let trace_dir = dir.join(name);
-        let (mut env, _) = parts(&PolicySpec::Expert);
+        let (mut env, _) = parts(&PolicySpec::Expert(ExpertTargets::Id));
         let mut s = Stepper::new(&mut env, policy.as_mut(), episode.clone(), Some((&trace_dir, "stub"))).unwrap();
         run(&mut s, "step 3");
         run(&mut s, "back 2");

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use etclip::env::{AlfredEnv, EnvSettings};
 use etclip::eval::{run_eval, EpisodeResult, InProcess, Status};
 use etclip::loader::{self, default_alfred_root, EpisodeRef, Source};
-use etclip::policy::ExpertPolicy;
+use etclip::policy::{ExpertPolicy, ExpertTargets};
 use etclip::report::{read_results, ResultsFile, Summary};
 use etclip::sim::{Backend, InstanceMap, Metadata, PySim, SimConfig};
 use etclip::sim::fake::FakeSim;
@@ -328,6 +328,25 @@ fn stub_replays_one_expert_file_per_task_type() {
         );
         assert_eq!(res.score.path_len, res.score.path_len_weight);
     }
+}
+
+/// The expert's actions with each target named as E.T. names it (its class) and as a perfect detector
+/// masks it, on the embedded episodes: what the evaluator lets a class-naming policy reach.
+#[test]
+fn class_and_mask_ceilings_on_the_embedded_episodes() {
+    let refs = loader::list(&Source::Dir { dir: repo().join("episodes"), split: None }).unwrap();
+    let mut sr = Vec::new();
+    for targets in [ExpertTargets::Id, ExpertTargets::Class, ExpertTargets::Mask] {
+        let sim = PySim::start(&SimConfig::new(Backend::Stub)).expect("stub simulator starts");
+        let mut runner = InProcess::new(AlfredEnv::new(sim, EnvSettings::default()), Box::new(ExpertPolicy::with_targets(targets)));
+        let results: Vec<EpisodeResult> = refs.iter().map(|r| runner.run_one(r, &mut ())).collect();
+        assert!(results.iter().all(|r| r.status == Status::Ok && r.policy == ExpertPolicy::name_for(targets)));
+        sr.push(results.iter().filter(|r| r.score.success).count() as f64 / results.len() as f64);
+    }
+    assert_eq!(sr[0], 1.0, "objectIds: every episode");
+    // Measured: 0.929 (78 of 84); the 6 misses open another cabinet than the plan's, so what it holds stays hidden.
+    assert!(sr[1] >= 0.92, "class ceiling {:.3}", sr[1]);
+    assert!(sr[2] >= 0.6 && sr[2] <= sr[1], "mask ceiling {:.3} (class {:.3})", sr[2], sr[1]);
 }
 
 #[test]

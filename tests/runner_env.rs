@@ -3,7 +3,7 @@
 //! failure counting, limits and step-count conventions. No Python needed.
 
 use etclip::agent::{Decision, Mask, Target};
-use etclip::env::{AlfredEnv, EndReason, EnvSettings, StepCount};
+use etclip::env::{AlfredEnv, EndReason, EnvSettings, InstanceRule, StepCount};
 use etclip::episode::{Episode, TrajData};
 use etclip::sim::{InstanceMap, InventoryObject, Metadata, ObjectMeta};
 use etclip::sim::fake::FakeSim;
@@ -321,7 +321,7 @@ fn non_interactive_and_empty_masks_fail_without_a_thor_call() {
 
 #[test]
 fn class_target_picks_largest_then_nearest_to_last() {
-    let mut e = env(EnvSettings::default());
+    let mut e = env(EnvSettings { instance_rule: InstanceRule::PixelsOnly, ..EnvSettings::default() });
     // Two apples: columns 2-3 (6 px) and column 7 (3 px): the largest first.
     let r = act(
         &mut e,
@@ -353,7 +353,7 @@ fn class_rule_prefers_the_instance_near_the_last_interaction() {
             sim.instances.labels[y * 8 + x] = 4;
         }
     }
-    let mut e = AlfredEnv::new(sim, EnvSettings::default());
+    let mut e = AlfredEnv::new(sim, EnvSettings { instance_rule: InstanceRule::PixelsOnly, ..EnvSettings::default() });
     e.reset(&episode(false, false, 1)).unwrap();
     let r = act(
         &mut e,
@@ -553,4 +553,143 @@ fn obstruction_fix_turns_after_a_failed_action() {
         act(&mut e, Action::MoveAhead, None).action,
         Action::MoveAhead
     );
+}
+
+// ---- InstanceRule::ValidForAction: a class target reaches what a detector plus va_interact reaches on THOR.
+
+/// A one-row frame whose columns show `shown` (objectId, columns); `objects` is the scene's metadata.
+fn scene(objects: Vec<ObjectMeta>, shown: &[(&str, std::ops::Range<usize>)]) -> AlfredEnv<FakeSim> {
+    let width = 10;
+    let mut ids = vec![None];
+    let mut labels = vec![0u32; width];
+    for (id, cols) in shown {
+        ids.push(Some(id.to_string()));
+        for x in cols.clone() {
+            labels[x] = ids.len() as u32 - 1;
+        }
+    }
+    let state = Metadata { last_action_success: true, objects, ..Metadata::default() };
+    let instances = InstanceMap { width, height: 1, labels, ids };
+    let rules = Box::new(|call: &Value, m: &mut Metadata| {
+        let id = call["objectId"].as_str().unwrap_or_default().to_string();
+        let on = call.get("receptacleObjectId").and_then(Value::as_str).unwrap_or(&id).to_string();
+        let o = m.objects.iter_mut().find(|o| o.object_id == on);
+        match (call["action"].as_str().unwrap(), o) {
+            ("PickupObject", _) => {
+                let object_type = id.split('|').next().unwrap().into();
+                m.inventory_objects = vec![InventoryObject { object_id: id, object_type }];
+                true
+            }
+            ("OpenObject", Some(o)) => std::mem::replace(&mut o.is_open, true) == false,
+            ("CloseObject", Some(o)) => std::mem::replace(&mut o.is_open, false),
+            ("PutObject", Some(o)) => o.receptacle && (!o.openable || o.is_open),
+            _ => true,
+        }
+    });
+    let mut e = AlfredEnv::new(FakeSim::new(state, instances, rules), EnvSettings::default());
+    e.reset(&episode(false, false, 1)).unwrap();
+    e
+}
+
+fn class(e: &mut AlfredEnv<FakeSim>, a: Action, c: &str) -> etclip::env::StepRecord {
+    act(e, a, Some(Target::Class(c.into())))
+}
+
+const RIM: &str = "Bathtub|+00.00|+00.30|+00.00";
+const TUB: &str = "Bathtub|+00.00|+00.30|+00.00|BathtubBasin";
+
+#[test]
+fn a_basin_class_reaches_the_basin_not_the_rim_that_fills_the_frame() {
+    let objects = || vec![
+        ObjectMeta { pickupable: true, ..object(APPLE) },
+        object(RIM),
+        ObjectMeta { receptacle: true, ..object(TUB) },
+    ];
+    // The rim covers most of the frame and the basin two columns, as on the stub's sinks and bathtubs.
+    let shown = [(APPLE, 0..1), (RIM, 1..8), (TUB, 8..10)];
+    let mut e = scene(objects(), &shown);
+    assert!(class(&mut e, Action::PickupObject, "Apple").success);
+    let r = class(&mut e, Action::PutObject, "Bathtub");
+    assert_eq!((r.success, r.object_id.as_deref()), (true, Some(TUB)), "{}", r.error);
+    // E.T.'s rule over pixels alone takes the rim, which nothing can be put in.
+    let mut e = scene(objects(), &shown);
+    let pixels_only = EnvSettings { instance_rule: InstanceRule::PixelsOnly, ..EnvSettings::default() };
+    e = AlfredEnv::new(std::mem::replace(e.sim(), world()), pixels_only);
+    e.reset(&episode(false, false, 1)).unwrap();
+    assert!(class(&mut e, Action::PickupObject, "Apple").success);
+    assert!(!class(&mut e, Action::PutObject, "Bathtub").success);
+}
+
+#[test]
+fn a_sliced_class_reaches_a_slice_and_slicing_skips_what_is_sliced() {
+    let slice = |k: usize| format!("{APPLE}|AppleSliced_{k}");
+    let mut objects = vec![
+        ObjectMeta { pickupable: true, ..object(KNIFE) },
+        ObjectMeta { sliceable: true, is_sliced: true, visible: false, ..object(APPLE) }, // sliced already
+        ObjectMeta { pickupable: true, sliceable: true, ..object(APPLE2) },
+    ];
+    objects.extend((0..3).map(|k| ObjectMeta { pickupable: true, ..object(&slice(k)) }));
+    let (s0, s1, s2) = (slice(0), slice(1), slice(2));
+    // Slices lie in the middle of the frame; the apple that can still be sliced stands at its edge.
+    let shown = [(KNIFE, 0..1), (s0.as_str(), 2..4), (s1.as_str(), 4..6), (s2.as_str(), 6..8), (APPLE2, 9..10)];
+    let mut e = scene(objects, &shown);
+    assert!(class(&mut e, Action::PickupObject, "Knife").success);
+    let r = class(&mut e, Action::SliceObject, "Apple");
+    assert_eq!((r.success, r.object_id.as_deref()), (true, Some(APPLE2)), "{}", r.error);
+    // Picking up "Apple" (E.T.'s label for a slice) reaches a slice: the sliced whole is gone.
+    e.sim().state.inventory_objects.clear();
+    e.sim().state.objects[2].is_sliced = true;
+    e.sim().state.objects[2].visible = false;
+    e.sim().instances.labels[9] = 0;
+    let r = class(&mut e, Action::PickupObject, "Apple");
+    assert!(r.success && r.object_id.as_deref().is_some_and(|id| id.contains("AppleSliced")), "{:?}", r.object_id);
+}
+
+#[test]
+fn a_small_object_thor_calls_visible_is_reached_without_pixels() {
+    let knife = "ButterKnife|+00.50|+00.90|+01.00";
+    let far = "ButterKnife|+03.50|+00.90|+01.00";
+    let objects = vec![
+        ObjectMeta { pickupable: true, ..object(knife) },
+        ObjectMeta { pickupable: true, visible: false, ..object(far) },
+    ];
+    // Neither knife has a pixel: the stub's frame hides the thin one that THOR's rule counts visible.
+    let mut e = scene(objects.clone(), &[]);
+    let r = class(&mut e, Action::PickupObject, "ButterKnife");
+    assert_eq!((r.success, r.object_id.as_deref()), (true, Some(knife)));
+    // Its mask, as a perfect detector gives it, is empty: the mask ceiling cannot reach it.
+    let mut e = scene(objects.clone(), &[]);
+    let r = act(&mut e, Action::PickupObject, Some(Target::InstanceMask(knife.into())));
+    assert!(!r.success && r.error.contains("Bad interact mask"), "{}", r.error);
+    // Nothing visible and nothing shown: refused, with the class in the reason.
+    let mut e = scene(vec![ObjectMeta { visible: false, ..objects[0].clone() }], &[]);
+    let r = class(&mut e, Action::PickupObject, "ButterKnife");
+    assert!(!r.success && r.error.contains("no visible instance of class ButterKnife"), "{}", r.error);
+}
+
+#[test]
+fn drawers_open_the_closed_one_then_take_the_put_and_close_in_the_one_opened() {
+    let near = "Drawer|+00.50|+00.60|+01.00";
+    let open = "Drawer|+01.50|+00.60|+01.00";
+    let closed = "Drawer|+02.50|+00.30|+01.00";
+    let drawer = |id: &str, is_open: bool| ObjectMeta { receptacle: true, openable: true, is_open, ..object(id) };
+    let objects = vec![
+        ObjectMeta { pickupable: true, ..object(APPLE) },
+        drawer(near, false),
+        drawer(open, true),
+        drawer(closed, false),
+    ];
+    // `near` fills the centre of the frame; `open` stands open at the edge.
+    let shown = [(APPLE, 0..1), (open, 1..2), (near, 2..8), (closed, 8..10)];
+    let mut e = scene(objects, &shown);
+    assert!(class(&mut e, Action::PickupObject, "Apple").success);
+    // A put goes where a put can go: the open drawer, not the closed one the agent faces.
+    let r = class(&mut e, Action::PutObject, "Drawer");
+    assert_eq!((r.success, r.object_id.as_deref()), (true, Some(open)), "{}", r.error);
+    // Opening goes to a closed drawer: the one faced.
+    let r = class(&mut e, Action::OpenObject, "Drawer");
+    assert_eq!(r.object_id.as_deref(), Some(near));
+    // Closing right after: both are open now; the same class again takes the drawer just opened.
+    let r = class(&mut e, Action::CloseObject, "Drawer");
+    assert_eq!((r.success, r.object_id.as_deref()), (true, Some(near)));
 }

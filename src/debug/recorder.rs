@@ -106,6 +106,7 @@ impl Recorder {
             None => (None, None, None),
             Some(Target::Class(c)) => (Some(c.clone()), Some(TargetSource::Class), None),
             Some(Target::ObjectId(id)) => (Some(type_of(id).to_string()), Some(TargetSource::ObjectId), None),
+            Some(Target::InstanceMask(id)) => (Some(type_of(id).to_string()), Some(TargetSource::InstanceMask), None),
             Some(Target::Mask(m)) => {
                 let class = rec.object_id.as_deref().map(|id| type_of(id).to_string());
                 (class, Some(TargetSource::Mask), Some(Image::from_mask(m.width as u32, m.height as u32, &m.pixels)))

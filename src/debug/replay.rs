@@ -101,6 +101,9 @@ fn decision(trace: &Trace, s: &StepRecord) -> Result<Decision, String> {
     let target = match s.target_source {
         None => None,
         Some(TargetSource::ObjectId) => Some(Target::ObjectId(s.object_id.clone().ok_or("objectId target without object_id")?)),
+        Some(TargetSource::InstanceMask) => Some(Target::InstanceMask(
+            s.object_id.clone().ok_or("instanceMask target without object_id")?,
+        )),
         Some(TargetSource::Class) => Some(Target::Class(s.object_class.clone().ok_or("class target without object_class")?)),
         Some(TargetSource::Mask) => {
             let name = s.target_mask.as_deref().ok_or("mask target without target_mask")?;

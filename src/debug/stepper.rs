@@ -148,6 +148,7 @@ impl<'a, S: Simulator> Stepper<'a, S> {
         let target = match &decision.target {
             Some(Target::Class(c)) if rec.action.is_interaction() => format!(" {c}"),
             Some(Target::Mask(_)) if rec.action.is_interaction() => " <mask>".into(),
+            Some(Target::InstanceMask(id)) if rec.action.is_interaction() => format!(" <mask of {id}>"),
             _ => String::new(),
         };
         let resolved = rec.object_id.as_ref().map(|id| format!(" -> {id}")).unwrap_or_default();

@@ -1,19 +1,52 @@
-//! Expert replay: the episode's `plan.low_actions` as decisions with objectId
-//! targets, then stop. Reads no frames.
+//! Expert replay: the episode's `plan.low_actions` as decisions, then stop. Reads no frames.
+//! Its targets are the plan's objectIds, or the ceilings of policies that name less: each target's class
+//! as E.T. labels it, or that instance's mask as a perfect detector gives it.
+
+use serde::{Deserialize, Serialize};
 
 use crate::agent::{Decision, Observation, Policy, PolicyError, Sight, Target};
+use crate::env::type_of;
 use crate::episode::Episode;
 use crate::vocab::Action;
 
+/// How the expert names what it interacts with.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum ExpertTargets {
+    /// The plan's objectIds, used as they are.
+    #[default]
+    Id,
+    /// The objectId's class (its first field: "Sink" for the basin, "Apple" for a slice), E.T.'s label rule
+    /// (`load_object_classes`): the ceiling of a policy that names classes.
+    Class,
+    /// That instance's pixels in the frame, through `va_interact`: the ceiling of a perfect detector.
+    Mask,
+}
+
 #[derive(Default)]
 pub struct ExpertPolicy {
+    targets: ExpertTargets,
     plan: Vec<Decision>,
     next: usize,
 }
 
 impl ExpertPolicy {
+    /// The expert with the plan's objectIds.
     pub fn new() -> ExpertPolicy {
         ExpertPolicy::default()
+    }
+
+    pub fn with_targets(targets: ExpertTargets) -> ExpertPolicy {
+        ExpertPolicy { targets, ..ExpertPolicy::default() }
+    }
+
+    /// The name results record: "expert", "expert-class", "expert-mask".
+    pub fn name_for(targets: ExpertTargets) -> String {
+        match targets {
+            ExpertTargets::Id => "expert".into(),
+            ExpertTargets::Class => "expert-class".into(),
+            ExpertTargets::Mask => "expert-mask".into(),
+        }
     }
 
     /// The decisions of the plan read at the last reset (the stop not included).
@@ -24,7 +57,7 @@ impl ExpertPolicy {
 
 impl Policy for ExpertPolicy {
     fn name(&self) -> String {
-        "expert".into()
+        ExpertPolicy::name_for(self.targets)
     }
 
     fn reset(&mut self, episode: &Episode) -> Result<(), PolicyError> {
@@ -62,12 +95,14 @@ impl Policy for ExpertPolicy {
                     } else {
                         "objectId"
                     };
-                    Some(Target::ObjectId(
-                        id.ok_or_else(|| {
-                            PolicyError(format!("{}: missing", field(&format!("api_action.{key}"))))
-                        })?
-                        .to_string(),
-                    ))
+                    let id = id
+                        .ok_or_else(|| PolicyError(format!("{}: missing", field(&format!("api_action.{key}")))))?
+                        .to_string();
+                    Some(match self.targets {
+                        ExpertTargets::Id => Target::ObjectId(id),
+                        ExpertTargets::Class => Target::Class(type_of(&id).to_string()),
+                        ExpertTargets::Mask => Target::InstanceMask(id),
+                    })
                 } else {
                     None
                 };

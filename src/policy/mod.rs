@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::agent::{Policy, PolicyError};
 
-pub use expert::ExpertPolicy;
+pub use expert::{ExpertPolicy, ExpertTargets};
 pub use external::{AgentSpec, Endpoint};
 pub use random::RandomPolicy;
 pub use scripted::ScriptedPolicy;
@@ -28,7 +28,8 @@ pub use scripted::ScriptedPolicy;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PolicySpec {
-    Expert,
+    /// Plan replay, naming its targets as asked.
+    Expert(ExpertTargets),
     Random {
         seed: u64,
     },
@@ -46,7 +47,7 @@ impl PolicySpec {
     /// [`Endpoint::parse`]), else the path of an E.T. checkpoint.
     pub fn parse(name: &str, seed: u64) -> PolicySpec {
         match name {
-            "expert" => PolicySpec::Expert,
+            "expert" => PolicySpec::Expert(ExpertTargets::Id),
             "random" => PolicySpec::Random { seed },
             "scripted" => PolicySpec::Scripted,
             _ => match Endpoint::parse(name) {
@@ -59,7 +60,7 @@ impl PolicySpec {
     /// The name results record (what `Policy::name` returns for it).
     pub fn name(&self) -> String {
         match self {
-            PolicySpec::Expert => "expert".into(),
+            PolicySpec::Expert(t) => ExpertPolicy::name_for(*t),
             PolicySpec::Random { .. } => "random".into(),
             PolicySpec::Scripted => "scripted".into(),
             PolicySpec::Checkpoint(p) => p.display().to_string(),
@@ -81,7 +82,7 @@ impl PolicySpec {
 /// Builds the policy a run asks for.
 pub fn build(spec: &PolicySpec) -> Result<Box<dyn Policy>, PolicyError> {
     match spec {
-        PolicySpec::Expert => Ok(Box::new(ExpertPolicy::new())),
+        PolicySpec::Expert(t) => Ok(Box::new(ExpertPolicy::with_targets(*t))),
         PolicySpec::Random { seed } => Ok(Box::new(RandomPolicy::new(*seed))),
         PolicySpec::Scripted => Ok(Box::new(ScriptedPolicy::default())),
         PolicySpec::Checkpoint(path) => Ok(Box::new(et_policy::EtPolicy::load(path)?)),
