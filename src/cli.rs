@@ -78,6 +78,10 @@ pub struct EvalArgs {
     /// Run shard I of N (every N-th episode starting at I), e.g. 0/4.
     #[arg(long, value_parser = parse_shard)]
     pub shard: Option<(usize, usize)>,
+    /// Run only the episodes whose ids FILE lists, one a line: a run's episodes.txt, or the one `etclip train`
+    /// writes with the episodes it trained on (to replay them closed loop).
+    #[arg(long, value_name = "FILE")]
+    pub episode_list: Option<PathBuf>,
     /// Output folder (default: runs/<source>-<policy>-<unix time>).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -157,6 +161,10 @@ impl EvalArgs {
             source_spec,
             limit: self.limit,
             shard: self.shard,
+            episode_list: match &self.episode_list {
+                Some(f) => Some(crate::eval::EpisodeList::read(f)?),
+                None => None,
+            },
             policy,
             out,
             resume: self.resume,

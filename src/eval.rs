@@ -569,6 +569,8 @@ pub struct EvalSettings {
     pub limit: Option<usize>,
     /// (index, count): run every count-th episode starting at index.
     pub shard: Option<(usize, usize)>,
+    /// `--episode-list`: only these episodes.
+    pub episode_list: Option<EpisodeList>,
     pub policy: PolicySpec,
     pub out: PathBuf,
     pub resume: bool,
@@ -585,11 +587,31 @@ pub struct EvalSettings {
     pub env: EnvSettings,
 }
 
+/// Episode ids read from a file, one a line; recorded by the file's path.
+#[derive(Debug, Clone, Serialize)]
+pub struct EpisodeList {
+    pub path: PathBuf,
+    #[serde(skip)]
+    pub ids: std::collections::HashSet<String>,
+}
+
+impl EpisodeList {
+    pub fn read(path: &std::path::Path) -> Result<EpisodeList, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("--episode-list {}: {e}", path.display()))?;
+        let ids: std::collections::HashSet<String> = text.lines().map(str::trim).filter(|l| !l.is_empty()).map(String::from).collect();
+        if ids.is_empty() {
+            return Err(format!("--episode-list {}: lists no episode", path.display()));
+        }
+        Ok(EpisodeList { path: path.to_path_buf(), ids })
+    }
+}
+
 impl EvalSettings {
     /// The episodes this run covers: listed, sharded, limited.
     pub fn select(&self, all: Vec<EpisodeRef>) -> Vec<EpisodeRef> {
         let sharded = all
             .into_iter()
+            .filter(|r| self.episode_list.as_ref().is_none_or(|l| l.ids.contains(&r.id)))
             .enumerate()
             .filter(|(i, _)| self.shard.is_none_or(|(k, n)| i % n == k))
             .map(|(_, r)| r);

@@ -344,8 +344,7 @@ fn class_and_mask_ceilings_on_the_embedded_episodes() {
         sr.push(results.iter().filter(|r| r.score.success).count() as f64 / results.len() as f64);
     }
     assert_eq!(sr[0], 1.0, "objectIds: every episode");
-    // Measured: 0.929 (78 of 84); the 6 misses open another cabinet than the plan's, so what it holds stays hidden.
-    assert!(sr[1] >= 0.92, "class ceiling {:.3}", sr[1]);
+    assert!(sr[1] >= 0.95, "class ceiling {:.3}", sr[1]);
     assert!(sr[2] >= 0.6 && sr[2] <= sr[1], "mask ceiling {:.3} (class {:.3})", sr[2], sr[1]);
 }
 

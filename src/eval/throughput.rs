@@ -51,6 +51,7 @@ pub fn run(a: &BenchWorkersArgs) -> anyhow::Result<()> {
                 source_spec: source_spec.clone(),
                 limit: a.limit,
                 shard: None,
+                episode_list: None,
                 policy: PolicySpec::Checkpoint(a.policy.clone()),
                 out: PathBuf::new(),
                 resume: false,

@@ -586,17 +586,26 @@ impl<'a, S: Simulator> Expert<'a, S> {
         } else {
             place
         };
-        let target = self.closed_container(id).unwrap_or_else(|| id.to_string());
-        self.goto(&[target], &label)
+        match self.closed_container(id) {
+            Some(c) => self.goto_inside(&c, id, &label),
+            None => self.goto(&[id.to_string()], &label),
+        }
     }
 
-    /// Moves to the cheapest pose from which every target is visible; records
-    /// a GotoLocation subgoal unless the agent is already there.
+    /// Moves to the cheapest pose from which every target is visible and the first is faced (see
+    /// [`Self::faces`]), else to the cheapest from which every target is visible; records a GotoLocation
+    /// subgoal unless every target is visible already (a subgoal's actions are not split by a walk).
     fn goto(&mut self, targets: &[String], label: &str) -> Result<()> {
-        if targets
-            .iter()
-            .all(|t| self.meta.object(t).is_some_and(|o| o.visible))
-        {
+        self.goto_seeing(targets, label, None)
+    }
+
+    /// [`Self::goto`] to a closed container, preferring poses from which `inner` shows once it opens.
+    fn goto_inside(&mut self, container: &str, inner: &str, label: &str) -> Result<()> {
+        self.goto_seeing(&[container.to_string()], label, Some(inner))
+    }
+
+    fn goto_seeing(&mut self, targets: &[String], label: &str, inner: Option<&str>) -> Result<()> {
+        if self.all_visible(targets) {
             return Ok(());
         }
         let start = self.pose;
@@ -604,34 +613,19 @@ impl<'a, S: Simulator> Expert<'a, S> {
             Paths::from(self.cells, start).ok_or_else(|| Fail::NoPose("agent start".into()))?;
         let candidates = self.candidate_poses(&paths, &targets[0])?;
         let n = candidates.len().min(MAX_PROBES);
+        let mut visible = None;
         for pose in candidates.into_iter().take(MAX_PROBES) {
             self.meta = self.teleport(pose)?;
-            if self.meta.last_action_success
-                && targets
-                    .iter()
-                    .all(|t| self.meta.object(t).is_some_and(|o| o.visible))
-            {
-                let mut moves = paths
-                    .route(pose.cell, pose.rot)
-                    .expect("candidates are reachable");
-                moves.extend(nav::look(start.horizon, pose.horizon));
-                let (x, z) = pose.cell;
-                self.subgoal(
-                    "GotoLocation",
-                    vec![lower(label)],
-                    json!({"location": format!("loc|{x}|{z}|{}|{}", pose.rot / 90, pose.horizon)}),
-                    Step::new(
-                        StepKind::Goto(moves.clone()),
-                        label.to_string(),
-                        String::new(),
-                    ),
-                );
-                for m in moves {
-                    self.record_move(m);
+            if self.meta.last_action_success && self.all_visible(targets) {
+                if self.faces(&targets[0])? && self.shows_once_open(&targets[0], inner)? {
+                    return self.arrive(&paths, start, pose, label);
                 }
-                self.pose = pose;
-                return Ok(());
+                visible.get_or_insert(pose);
             }
+        }
+        if let Some(pose) = visible {
+            self.meta = self.teleport(pose)?;
+            return self.arrive(&paths, start, pose, label);
         }
         self.meta = self.teleport(start)?;
         let where_ = self.meta.object(&targets[0]).map(|o| {
@@ -650,6 +644,57 @@ impl<'a, S: Simulator> Expert<'a, S> {
             where_.unwrap_or_default()
         ))
         .into())
+    }
+
+    fn all_visible(&self, targets: &[String]) -> bool {
+        targets.iter().all(|t| self.meta.object(t).is_some_and(|o| o.visible))
+    }
+
+    /// The target shows in the frame, nearer its centre than any other instance of its class: the one a
+    /// policy that names the class reaches (`env::InstanceRule::ValidForAction`), as ALFRED's planner faces
+    /// what it acts on.
+    fn faces(&mut self, target: &str) -> Result<bool> {
+        let map = self.env.sim().instances()?;
+        let (_, centroids) = map.pixel_stats();
+        let (w, h) = (map.width as f64, map.height as f64);
+        let off = |k: usize| centroids[k].map(|(x, y)| (x / w - 0.5).powi(2) + (y / h - 0.5).powi(2));
+        let Some(mine) = map.label_of(target).and_then(off) else {
+            return Ok(false);
+        };
+        let class = crate::env::type_of(target);
+        Ok((0..map.ids.len()).all(|k| match map.ids[k].as_deref() {
+            Some(id) if id != target && crate::env::type_of(id) == class => off(k).is_none_or(|o| o > mine),
+            _ => true,
+        }))
+    }
+
+    /// Whether `inner` is visible with `container` opened (probed, then closed again); true without one.
+    fn shows_once_open(&mut self, container: &str, inner: Option<&str>) -> Result<bool> {
+        let Some(inner) = inner else { return Ok(true) };
+        let opened = self.env.sim().step(&json!({"action": "OpenObject", "objectId": container}))?;
+        let seen = opened.last_action_success && opened.object(inner).is_some_and(|o| o.visible);
+        if opened.last_action_success {
+            self.meta = self.env.sim().step(&json!({"action": "CloseObject", "objectId": container, "forceAction": true}))?;
+        }
+        Ok(seen)
+    }
+
+    /// Walks from `start` to `pose` and records the GotoLocation subgoal.
+    fn arrive(&mut self, paths: &Paths, start: Pose, pose: Pose, label: &str) -> Result<()> {
+        let mut moves = paths.route(pose.cell, pose.rot).expect("candidates are reachable");
+        moves.extend(nav::look(start.horizon, pose.horizon));
+        let (x, z) = pose.cell;
+        self.subgoal(
+            "GotoLocation",
+            vec![lower(label)],
+            json!({"location": format!("loc|{x}|{z}|{}|{}", pose.rot / 90, pose.horizon)}),
+            Step::new(StepKind::Goto(moves.clone()), label.to_string(), String::new()),
+        );
+        for m in moves {
+            self.record_move(m);
+        }
+        self.pose = pose;
+        Ok(())
     }
 
     /// Poses facing the object within reach, cheapest first: route length,

@@ -402,6 +402,15 @@ fn dataset(name: &str, episodes: &[Episode], words: &WordVocab, features_dir: &P
     Ok(Dataset { name: name.to_string(), samples, features })
 }
 
+/// `<out>/episodes.txt`: the expert episodes trained on, one id a line, what `eval --episode-list` reads to
+/// replay them closed loop (the fitting check).
+fn write_episode_list(out: &Path, set: &Dataset) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let ids: Vec<&str> = set.samples.iter().map(|s| s.id.as_str()).collect();
+    let path = out.join("episodes.txt");
+    std::fs::write(&path, ids.join("\n") + "\n").with_context(|| format!("writing {}", path.display()))
+}
+
 pub fn train(a: &TrainArgs) -> Result<()> {
     if !(0.0..=1.0).contains(&a.failed_moves) {
         bail!("--failed-moves is a chance, between 0 and 1: got {}", a.failed_moves);
@@ -417,6 +426,7 @@ pub fn train(a: &TrainArgs) -> Result<()> {
     (model.vis_cells, model.vis_channels) = (bb_cfg.cells(), bb_cfg.feature_channels());
     let features = a.vision.join("features");
     let mut train_set = dataset(&a.split, &train_eps, &words, &features.join(&a.split), a.cached_only)?;
+    write_episode_list(&a.out, &train_set)?;
     if !a.corrective.is_empty() {
         crate::train::corrective::command::mix_into(&a.corrective, a.corrective_share, a.seed, &a.vision, &train_eps, &words, &mut train_set)?;
     }
