@@ -39,7 +39,7 @@ pub enum StepCountArg {
 #[derive(Debug, Clone, Args)]
 pub struct SourceArgs {
     /// ALFRED root (default: $ALFRED_ROOT, else ../shared/alfred); used with --split.
-    #[arg(long)]
+    #[arg(long, requires = "split")]
     pub alfred_root: Option<PathBuf>,
     /// Split name in oct21.json (valid_seen, valid_unseen, tests_seen, ...). With
     /// --episodes, a split of that folder's splits.json.
@@ -69,8 +69,13 @@ impl SourceArgs {
         } else if let Some(split) = &self.split {
             let root = match &self.alfred_root {
                 Some(r) => r.clone(),
-                None => default_alfred_root(&repo_root())
-                    .ok_or("--split needs ALFRED data: pass --alfred-root or set ALFRED_ROOT")?,
+                None => default_alfred_root(&repo_root()).ok_or_else(|| match std::env::var_os("ALFRED_ROOT") {
+                    Some(r) => format!(
+                        "ALFRED_ROOT={}: no ALFRED data there (data/splits/oct21.json is missing)",
+                        PathBuf::from(r).display()
+                    ),
+                    None => "--split needs ALFRED data: pass --alfred-root or set ALFRED_ROOT".to_string(),
+                })?,
             };
             let name = format!("{split} ({})", root.display());
             (
@@ -150,8 +155,10 @@ pub struct EnvArgs {
     /// Simulator backend.
     #[arg(long, value_enum, default_value = "stub")]
     pub backend: BackendArg,
+    /// Decisions an episode may take (the stop included) before it ends unfinished.
     #[arg(long, default_value_t = 1000)]
     pub max_steps: usize,
+    /// Refused actions that end an episode.
     #[arg(long, default_value_t = 10)]
     pub max_fails: usize,
     /// Step-count convention for path-length weighting.

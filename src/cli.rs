@@ -12,7 +12,7 @@ use crate::policy::{Endpoint, PolicySpec};
 #[derive(Debug, Parser)]
 #[command(
     name = "etclip",
-    version,
+    version = concat!(env!("CARGO_PKG_VERSION"), " (", env!("ETCLIP_CODE_VERSION"), ")"),
     about = "Closed-loop evaluation and training of instruction-following agents on ALFRED"
 )]
 pub struct Cli {

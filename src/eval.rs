@@ -325,7 +325,8 @@ pub fn run_episode<S: Simulator>(
                 (None, Some(crate::agent::Target::Class(c) | crate::agent::Target::InstanceMask(c))) => c.as_str(),
                 _ => "",
             };
-            first_failure = Some(format!("t={} {} {aimed}: {}", rec.t, rec.action, rec.error));
+            let aimed = if aimed.is_empty() { String::new() } else { format!(" {aimed}") };
+            first_failure = Some(format!("t={} {}{aimed}: {}", rec.t, rec.action, rec.error));
         }
         on_expert.update(rec.t, rec.decided);
         interactions.update(&decision, &rec);

@@ -105,8 +105,10 @@ pub fn breakdown(results: &[EpisodeResult]) -> Breakdown {
 impl Breakdown {
     pub fn markdown(&self, top: usize) -> String {
         let mut s = format!(
-            "{} episodes, {} failed ({} errored); first failure of each:\n\n| episodes | action | reason | classes |\n|---:|---|---|---|\n",
-            self.episodes, self.failed, self.errored
+            "{}, {} failed ({} errored); first failure of each:\n\n| episodes | action | reason | classes |\n|---:|---|---|---|\n",
+            crate::report::count(self.episodes, "episode"),
+            self.failed,
+            self.errored
         );
         for g in &self.groups {
             let mut classes: Vec<String> = g.classes.iter().take(top).map(|(c, n)| format!("{c} {n}")).collect();
@@ -144,6 +146,7 @@ mod tests {
             first_refusal("t=22 OpenObject Drawer|+02.99|+00.34|+00.37: Drawer|+02.99|+00.34|+00.37 is not visible"),
             ("OpenObject".into(), "X is not visible".into(), Some("Drawer".into()))
         );
+        assert_eq!(first_refusal("t=3 MoveAhead_25: blocked"), ("MoveAhead_25".into(), "blocked".into(), None));
         assert_eq!(
             first_refusal("t=3 PutObject : Bad interact mask. Couldn't locate target object"),
             ("PutObject".into(), "Bad interact mask. Couldn't locate target object".into(), None)

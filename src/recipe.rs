@@ -24,6 +24,7 @@ pub struct RecipeArgs {
     /// Run folder: vision/, et/, eval/ and recipe.json.
     #[arg(long)]
     pub out: PathBuf,
+    /// Seed of every stage's weights, sampling and dropout (the same seed gives the same checkpoint).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// ALFRED root (default: $ALFRED_ROOT, else ../shared/alfred).

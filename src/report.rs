@@ -261,8 +261,14 @@ impl Summary {
         }
         let ran = if self.resumed > 0 { format!(" for the {} run now ({} resumed)", self.episodes - self.resumed, self.resumed) } else { String::new() };
         s += &format!(
-            "\n{} episodes, {} errors, {} unscored; wall {:.1} s{ran}, {:.1} episodes/min, {:.0} decisions/s, {:.0} THOR calls/s\n",
-            self.episodes, self.errors, self.unscored, self.wall_s, self.episodes_per_min, self.steps_per_s, self.sim_steps_per_s
+            "\n{}, {}, {} unscored; wall {:.1} s{ran}, {:.1} episodes/min, {:.0} decisions/s, {:.0} THOR calls/s\n",
+            count(self.episodes, "episode"),
+            count(self.errors, "error"),
+            self.unscored,
+            self.wall_s,
+            self.episodes_per_min,
+            self.steps_per_s,
+            self.sim_steps_per_s
         );
         if !self.error_list.is_empty() {
             s += "\n## Errors\n\n";
@@ -285,4 +291,9 @@ pub fn write_summary(out: &Path, s: &Summary) -> Result<(), ReportError> {
     json.push(b'\n');
     write("summary.json", &json)?;
     write("summary.md", s.markdown().as_bytes())
+}
+
+/// "1 episode", "2 episodes".
+pub fn count(n: usize, noun: &str) -> String {
+    format!("{n} {noun}{}", if n == 1 { "" } else { "s" })
 }

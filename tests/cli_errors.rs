@@ -79,3 +79,31 @@ fn an_out_of_range_coordinate_names_file_field_and_value() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn data_root_mistakes_are_named() {
+    // --alfred-root means nothing without --split: refused, not ignored.
+    let out = etclip(&["eval", "--alfred-root", "/some/root", "-q"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--split"), "{out:?}");
+    // An ALFRED_ROOT that holds no ALFRED data is named as such.
+    let out = Command::new(env!("CARGO_BIN_EXE_etclip"))
+        .args(["eval", "--split", "valid_seen", "-q"])
+        .env("ALFRED_ROOT", "/nonexistent")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("ALFRED_ROOT=/nonexistent: no ALFRED data there"), "{err}");
+}
+
+#[test]
+fn version_names_the_commit_and_counts_read_as_english() {
+    let out = etclip(&["--version"]);
+    let v = String::from_utf8(out.stdout).unwrap();
+    assert!(v.starts_with("etclip ") && v.contains(" (") && v.trim_end().ends_with(')'), "{v}");
+    let dir = temp_dir("cli-one-episode");
+    let run = etclip(&["eval", "--episodes", &format!("{REPO}/episodes"), "--limit", "1", "--out", &dir.display().to_string()]);
+    let text = String::from_utf8(run.stdout).unwrap();
+    assert!(text.contains("\n1 episode, 0 errors, 0 unscored;"), "{text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

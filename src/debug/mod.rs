@@ -64,6 +64,7 @@ pub struct DebugArgs {
 pub struct ReplayArgs {
     /// A trace folder (or its trace.jsonl).
     pub trace: PathBuf,
+    /// Simulator the trace is re-run on.
     #[arg(long, value_enum, default_value = "stub")]
     pub backend: BackendArg,
 }

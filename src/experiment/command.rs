@@ -90,6 +90,7 @@ pub struct ObjectsArgs {
     /// The pretrain-vision folder whose features/<split>/ the checkpoint was trained on.
     #[arg(long)]
     pub vision: PathBuf,
+    /// Split whose expert interaction steps are predicted (its features must be cached in --vision).
     #[arg(long)]
     pub split: String,
     #[command(flatten)]
