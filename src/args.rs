@@ -134,8 +134,9 @@ impl PolicyArgs {
                 agent.oracle = self.oracle;
                 agent.decision_timeout_s = self.decision_timeout;
             }
+            PolicySpec::Scripted(p) if !self.oracle => *p = crate::policy::ScriptedPolicy::with_args(&self.policy_args)?,
             _ if !self.policy_args.is_empty() || self.oracle => {
-                return Err(format!("--policy-arg and --oracle are for your own agent (py:, tcp:, unix:), not {}", self.policy));
+                return Err(format!("--policy-arg and --oracle are for your own agent (py:, tcp:, unix:) and --policy-arg for scripted, not {}", self.policy));
             }
             _ => {}
         }
@@ -241,5 +242,12 @@ mod tests {
         assert_eq!(targets("expert", ExpertTargets::Class).spec(), Ok(PolicySpec::Expert(ExpertTargets::Class)));
         let e = targets("random", ExpertTargets::Mask).spec().unwrap_err();
         assert!(e.contains("--targets is for the expert"), "{e}");
+        // The scripted agent takes the Python twin's constructor arguments.
+        let Ok(PolicySpec::Scripted(p)) = PolicyArgs { policy_args: vec![("every".into(), json!(3))], ..args("scripted", false) }.spec() else {
+            panic!()
+        };
+        assert_eq!((p.every, p.max_steps), (3, 40));
+        let e = PolicyArgs { policy_args: vec![("speed".into(), json!(3))], ..args("scripted", false) }.spec().unwrap_err();
+        assert!(e.contains("every and max_steps"), "{e}");
     }
 }

@@ -176,31 +176,16 @@ fn eval_cmd(s: &EvalSettings, quiet: bool) -> Result<ExitCode> {
             s.policy.name()
         );
     }
-    if !s.resume && s.out.join(report::RESULTS).exists() {
-        std::fs::remove_file(s.out.join(report::RESULTS))?;
-    }
     let done: std::collections::HashSet<&str> = prior.iter().map(|r| r.id.as_str()).collect();
     let selected = s.select(all);
     if selected.is_empty() {
         bail!("no episodes in {}", s.source);
     }
-    report::write_planned(&s.out, selected.iter().map(|r| r.id.as_str()))?;
+    let planned: Vec<String> = selected.iter().map(|r| r.id.clone()).collect();
     let refs: Vec<_> = selected
         .into_iter()
         .filter(|r| !done.contains(r.id.as_str()))
         .collect();
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(refs.len() as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} ETA {eta} {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.enable_steady_tick(Duration::from_millis(500));
-    let mut reporter = (Bar(bar.clone()), ResultsFile::open(&s.out)?);
     let mut runner: Box<dyn Runner> = if let Some(dir) = &s.trace {
         let policy = policy::build(&s.policy)?;
         let sim = PySim::start(&SimConfig::new(s.backend).with_alfred_root(s.source_spec.alfred_root())).context("starting the simulator")?;
@@ -220,6 +205,23 @@ fn eval_cmd(s: &EvalSettings, quiet: bool) -> Result<ExitCode> {
     } else {
         Box::new(eval::workers::Pool::new(s)?)
     };
+    // Nothing is written before the policy and the simulator have started: a failed start leaves no files.
+    if !s.resume && s.out.join(report::RESULTS).exists() {
+        std::fs::remove_file(s.out.join(report::RESULTS))?;
+    }
+    report::write_planned(&s.out, planned.iter().map(String::as_str))?;
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(refs.len() as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} ETA {eta} {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.enable_steady_tick(Duration::from_millis(500));
+    let mut reporter = (Bar(bar.clone()), ResultsFile::open(&s.out)?);
     let tally = eval::run_eval(&refs, runner.as_mut(), &mut reporter, &prior);
     drop(runner);
     // Cleared before an error too, so the message starts its own line.

@@ -107,3 +107,19 @@ fn version_names_the_commit_and_counts_read_as_english() {
     assert!(text.contains("\n1 episode, 0 errors, 0 unscored;"), "{text}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// An agent that does not import fails the run before anything is written, so the same command runs again
+/// as it was (no --overwrite), and runs once the agent is there.
+#[test]
+fn a_failed_start_leaves_no_files_behind() {
+    let dir = temp_dir("cli-failed-start");
+    let out = dir.join("out").display().to_string();
+    let args = ["eval", "--episodes", &format!("{REPO}/episodes"), "--limit", "1", "--policy", "py:no_such_agent_module:Agent", "--out", &out, "-q"];
+    let first = etclip(&args);
+    assert!(!first.status.success(), "{first:?}");
+    assert!(String::from_utf8_lossy(&first.stderr).contains("no_such_agent_module"), "{first:?}");
+    assert!(!dir.join("out/results.jsonl").exists() && !dir.join("out/episodes.txt").exists());
+    let again = etclip(&args);
+    assert!(!String::from_utf8_lossy(&again.stderr).contains("--overwrite"), "{again:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -33,8 +33,8 @@ pub enum PolicySpec {
     Random {
         seed: u64,
     },
-    /// The Rust twin of `examples/agents/scripted.py` (see [`scripted`]).
-    Scripted,
+    /// The Rust twin of `examples/agents/scripted.py` (see [`scripted`]), with its arguments.
+    Scripted(ScriptedPolicy),
     /// An E.T. checkpoint.
     Checkpoint(PathBuf),
     /// A user's agent: a Python class or a remote process.
@@ -49,7 +49,7 @@ impl PolicySpec {
         match name {
             "expert" => PolicySpec::Expert(ExpertTargets::Id),
             "random" => PolicySpec::Random { seed },
-            "scripted" => PolicySpec::Scripted,
+            "scripted" => PolicySpec::Scripted(ScriptedPolicy::default()),
             _ => match Endpoint::parse(name) {
                 Some(endpoint) => PolicySpec::External(AgentSpec::new(endpoint)),
                 None => PolicySpec::Checkpoint(PathBuf::from(name)),
@@ -62,7 +62,7 @@ impl PolicySpec {
         match self {
             PolicySpec::Expert(t) => ExpertPolicy::name_for(*t),
             PolicySpec::Random { .. } => "random".into(),
-            PolicySpec::Scripted => "scripted".into(),
+            PolicySpec::Scripted(_) => "scripted".into(),
             PolicySpec::Checkpoint(p) => p.display().to_string(),
             PolicySpec::External(a) => a.name(),
         }
@@ -84,7 +84,7 @@ pub fn build(spec: &PolicySpec) -> Result<Box<dyn Policy>, PolicyError> {
     match spec {
         PolicySpec::Expert(t) => Ok(Box::new(ExpertPolicy::with_targets(*t))),
         PolicySpec::Random { seed } => Ok(Box::new(RandomPolicy::new(*seed))),
-        PolicySpec::Scripted => Ok(Box::new(ScriptedPolicy::default())),
+        PolicySpec::Scripted(p) => Ok(Box::new(p.clone())),
         PolicySpec::Checkpoint(path) => Ok(Box::new(et_policy::EtPolicy::load(path)?)),
         PolicySpec::External(a) => match &a.endpoint {
             Endpoint::Python { .. } => Ok(Box::new(python::PythonPolicy::load(a)?)),

@@ -11,7 +11,8 @@ use crate::agent::{Decision, Mask, Observation, Policy, PolicyError, Target};
 use crate::episode::Episode;
 use crate::vocab::Action;
 
-#[derive(Debug, Clone)]
+/// `--policy-arg every=N` and `max_steps=N`, as the Python agent's constructor takes them.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ScriptedPolicy {
     pub every: usize,
     pub max_steps: usize,
@@ -20,6 +21,22 @@ pub struct ScriptedPolicy {
 impl Default for ScriptedPolicy {
     fn default() -> ScriptedPolicy {
         ScriptedPolicy { every: 4, max_steps: 40 }
+    }
+}
+
+impl ScriptedPolicy {
+    /// The agent with its constructor arguments: the defaults, then `args` (every, max_steps).
+    pub fn with_args(args: &[(String, serde_json::Value)]) -> Result<ScriptedPolicy, String> {
+        let mut p = ScriptedPolicy::default();
+        for (k, v) in args {
+            let n = v.as_u64().filter(|&n| n > 0).ok_or_else(|| format!("--policy-arg {k}={v}: want a whole number above 0"))? as usize;
+            match k.as_str() {
+                "every" => p.every = n,
+                "max_steps" => p.max_steps = n,
+                _ => return Err(format!("--policy-arg {k}: the scripted agent takes every and max_steps")),
+            }
+        }
+        Ok(p)
     }
 }
 
