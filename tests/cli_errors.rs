@@ -123,3 +123,19 @@ fn a_failed_start_leaves_no_files_behind() {
     assert!(!String::from_utf8_lossy(&again.stderr).contains("--overwrite"), "{again:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `view` on an `eval --trace` folder writes a page per episode and an index linking them.
+#[test]
+fn view_takes_an_eval_trace_folder() {
+    let dir = temp_dir("cli-view-eval-trace");
+    let traces = dir.join("traces").display().to_string();
+    let run = etclip(&["eval", "--episodes", &format!("{REPO}/episodes"), "--limit", "2", "--trace", &traces, "--out", &dir.join("out").display().to_string(), "-q"]);
+    assert!(run.status.success(), "{run:?}");
+    let view = etclip(&["view", &traces]);
+    assert!(view.status.success(), "{view:?}");
+    let index = std::fs::read_to_string(dir.join("traces/index.html")).unwrap();
+    assert!(index.contains("2 traced episodes"), "{index}");
+    let pages = std::fs::read_dir(dir.join("traces")).unwrap().flatten().filter(|e| e.path().join("episode.html").exists()).count();
+    assert_eq!(pages, 2);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -9,7 +9,7 @@ pub mod stepper;
 pub mod traced;
 
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::Args;
 
@@ -71,11 +71,36 @@ pub struct ReplayArgs {
 
 #[derive(Debug, Clone, Args)]
 pub struct ViewArgs {
-    /// A trace folder (or its trace.jsonl).
+    /// A trace folder (or its trace.jsonl), or an `eval --trace` folder of them (a page each and an index).
     pub trace: PathBuf,
-    /// The HTML file to write (default: episode.html in the trace folder).
+    /// The HTML file to write (default: episode.html in the trace folder, index.html for a folder of them).
     #[arg(long)]
     pub out: Option<PathBuf>,
+}
+
+/// The per-episode trace folders of an `eval --trace DIR` folder (sorted), or None for one trace.
+fn trace_folders(dir: &Path) -> Option<Vec<PathBuf>> {
+    if !dir.is_dir() || dir.join("trace.jsonl").exists() {
+        return None;
+    }
+    let mut found: Vec<PathBuf> =
+        std::fs::read_dir(dir).ok()?.flatten().map(|e| e.path()).filter(|p| p.join("trace.jsonl").exists()).collect();
+    found.sort();
+    (!found.is_empty()).then_some(found)
+}
+
+/// One page per episode of an `eval --trace` folder, and an index.html linking them.
+fn view_all(dir: &Path, episodes: &[PathBuf], out: Option<PathBuf>) -> Result<PathBuf, DebugError> {
+    let mut links = String::new();
+    for ep in episodes {
+        crate::view::write_page(ep, &ep.join("episode.html"))?;
+        let name = ep.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        links += &format!("<li><a href=\"{name}/episode.html\">{name}</a></li>\n");
+    }
+    let index = out.unwrap_or_else(|| dir.join("index.html"));
+    let page = format!("<!doctype html><meta charset=\"utf-8\"><title>etclip traces</title>\n<h1>{} traced episodes</h1>\n<ul>\n{links}</ul>\n", episodes.len());
+    std::fs::write(&index, page).map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", index.display())))?;
+    Ok(index)
 }
 
 /// Finds one episode by id in `source`.
@@ -133,6 +158,9 @@ pub fn replay_main(args: &ReplayArgs) -> Result<(String, bool), DebugError> {
 
 /// `etclip view`: writes the page and returns its path.
 pub fn view_main(args: &ViewArgs) -> Result<PathBuf, DebugError> {
+    if let Some(episodes) = trace_folders(&args.trace) {
+        return view_all(&args.trace, &episodes, args.out.clone());
+    }
     let out = args.out.clone().unwrap_or_else(|| {
         let dir = if args.trace.is_dir() { args.trace.clone() } else { args.trace.parent().map(PathBuf::from).unwrap_or_default() };
         dir.join("episode.html")
