@@ -9,6 +9,11 @@ use crate::args::{parse_shard, repo_root, EnvArgs, PolicyArgs, SourceArgs};
 use crate::eval::EvalSettings;
 use crate::policy::{Endpoint, PolicySpec};
 
+/// A command line that asks for something etclip cannot do (exit status 2; runtime errors give 1).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
+
 #[derive(Debug, Parser)]
 #[command(
     name = "etclip",
@@ -82,6 +87,10 @@ pub struct EvalArgs {
     /// writes with the episodes it trained on (to replay them closed loop).
     #[arg(long, value_name = "FILE")]
     pub episode_list: Option<PathBuf>,
+    /// Exit with status 1 when an episode errored (a malformed file, a policy or simulator failure), after every
+    /// result is written: what CI gates on. Without it such a run exits 0, its errors counted in summary.json.
+    #[arg(long)]
+    pub fail_on_error: bool,
     /// Output folder (default: runs/<source>-<policy>-<unix time>).
     #[arg(long)]
     pub out: Option<PathBuf>,

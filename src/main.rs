@@ -23,7 +23,10 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {}", message(&e));
-            ExitCode::from(2)
+            let usage = e.downcast_ref::<etclip::cli::UsageError>().is_some()
+                || matches!(e.downcast_ref::<etclip::debug::DebugError>(), Some(etclip::debug::DebugError::Usage(_)));
+            // 2 for a command line etclip cannot run (as clap's own errors), 1 for what went wrong running it.
+            ExitCode::from(if usage { 2 } else { 1 })
         }
     }
 }
@@ -68,12 +71,12 @@ fn message(e: &anyhow::Error) -> String {
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Eval(args) => {
-            let settings = args.settings().map_err(anyhow::Error::msg)?;
+            let settings = args.settings().map_err(etclip::cli::UsageError)?;
             if args.show_settings {
                 println!("{}", serde_json::to_string_pretty(&settings)?);
                 return Ok(ExitCode::SUCCESS);
             }
-            eval_cmd(&settings, args.quiet)
+            eval_cmd(&settings, args.quiet, args.fail_on_error)
         }
         Command::Failures(args) => {
             print!("{}", etclip::failures::command(&args)?);
@@ -150,7 +153,7 @@ impl Reporter for Bar {
     }
 }
 
-fn eval_cmd(s: &EvalSettings, quiet: bool) -> Result<ExitCode> {
+fn eval_cmd(s: &EvalSettings, quiet: bool, fail_on_error: bool) -> Result<ExitCode> {
     let start = Instant::now();
     let all = loader::list(&s.source_spec)
         .with_context(|| format!("listing episodes of {}", s.source))?;
@@ -235,6 +238,10 @@ fn eval_cmd(s: &EvalSettings, quiet: bool) -> Result<ExitCode> {
     report::write_summary(&s.out, &summary)?;
     print!("{}", summary.markdown());
     println!("wrote {}", s.out.display());
+    if fail_on_error && summary.errors > 0 {
+        eprintln!("error: {} errored (--fail-on-error); every result is in {}", report::count(summary.errors, "episode"), s.out.display());
+        return Ok(ExitCode::from(1));
+    }
     Ok(ExitCode::SUCCESS)
 }
 

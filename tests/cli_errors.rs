@@ -10,10 +10,10 @@ fn etclip(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_etclip")).args(args).stdin(std::process::Stdio::null()).output().unwrap()
 }
 
-/// The single error line of a failed run, checked for its shape.
-fn error_line(args: &[&str]) -> String {
+/// The single error line of a failed run, checked for its shape and exit status (2: usage, 1: runtime).
+fn error_line(args: &[&str], code: i32) -> String {
     let out = etclip(args);
-    assert_eq!(out.status.code(), Some(2), "etclip {args:?}: {out:?}");
+    assert_eq!(out.status.code(), Some(code), "etclip {args:?}: {out:?}");
     let err = String::from_utf8(out.stderr).unwrap();
     assert!(err.starts_with("error: ") && err.ends_with('\n'), "etclip {args:?}: the error does not end its line: {err:?}");
     assert_eq!(err.lines().count(), 1, "{err:?}");
@@ -41,17 +41,17 @@ fn temp_dir(name: &str) -> PathBuf {
 #[test]
 fn an_ambiguous_episode_id_ends_its_line() {
     let episodes = format!("{REPO}/episodes");
-    let err = error_line(&["debug", "pick_and_place_simple", "--episodes", &episodes]);
+    let err = error_line(&["debug", "pick_and_place_simple", "--episodes", &episodes], 2);
     assert!(err.contains("matches") && err.contains(":0"), "{err}");
 }
 
 #[test]
 fn a_missing_trace_names_the_path_and_its_cause_once() {
-    let err = error_line(&["view", "/no/such/dir"]);
+    let err = error_line(&["view", "/no/such/dir"], 1);
     assert_eq!(err, "error: /no/such/dir: No such file or directory (os error 2)");
-    let err = error_line(&["replay", "/no/such/dir"]);
+    let err = error_line(&["replay", "/no/such/dir"], 1);
     assert!(err.starts_with("error: /no/such/dir") && err.contains("os error 2"), "{err}");
-    let err = error_line(&["eval", "--episodes", "/no/such/dir", "--out", "/tmp/unused", "-q"]);
+    let err = error_line(&["eval", "--episodes", "/no/such/dir", "--out", "/tmp/unused", "-q"], 1);
     assert!(err.contains("/no/such/dir") && err.contains("os error 2"), "{err}");
 }
 
@@ -69,6 +69,10 @@ fn an_out_of_range_coordinate_names_file_field_and_value() {
     let args = ["eval", "--episodes", &dir.join("episodes").display().to_string(), "--out", &out.display().to_string(), "--limit", "1", "-q"];
     let run = etclip(&args);
     assert!(run.status.success(), "{run:?}");
+    // With --fail-on-error the same run exits 1, every result written.
+    let gated = etclip(&[&args[..], &["--overwrite", "--fail-on-error"]].concat());
+    assert_eq!(gated.status.code(), Some(1), "{gated:?}");
+    assert!(String::from_utf8_lossy(&gated.stderr).contains("1 episode errored (--fail-on-error)"), "{gated:?}");
     let line = std::fs::read_to_string(out.join("results.jsonl")).unwrap();
     let result: serde_json::Value = serde_json::from_str(line.lines().next().unwrap()).unwrap();
     assert_eq!(result["status"], "error");
@@ -138,4 +142,12 @@ fn view_takes_an_eval_trace_folder() {
     let pages = std::fs::read_dir(dir.join("traces")).unwrap().flatten().filter(|e| e.path().join("episode.html").exists()).count();
     assert_eq!(pages, 2);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn usage_errors_exit_2_and_runtime_errors_exit_1() {
+    let err = error_line(&["eval", "--policy", "random", "--targets", "class", "-q"], 2);
+    assert!(err.contains("--targets is for the expert"), "{err}");
+    let err = error_line(&["eval", "--policy", "/no/such/checkpoint", "--limit", "1", "--out", "/tmp/etclip-unused-ckpt", "--overwrite", "-q"], 1);
+    assert!(err.contains("/no/such/checkpoint"), "{err}");
 }
