@@ -117,9 +117,12 @@ pub struct EvalArgs {
     /// Kill a worker whose episode runs longer than SECS and record the episode as errored (needs --workers).
     #[arg(long, value_name = "SECS", requires = "workers")]
     pub episode_timeout: Option<f64>,
-    /// No progress bar.
+    /// No progress bar and no tables on stdout (the run's files hold them).
     #[arg(long, short)]
     pub quiet: bool,
+    /// Print summary.json to stdout instead of the tables (what a script reads).
+    #[arg(long)]
+    pub json: bool,
     /// Print the resolved settings and exit.
     #[arg(long, hide = true)]
     pub show_settings: bool,

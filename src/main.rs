@@ -8,7 +8,7 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use etclip::cli::{Cli, Command};
+use etclip::cli::{Cli, Command, EvalArgs};
 use etclip::env::AlfredEnv;
 use etclip::eval::{self, EpisodeResult, EvalSettings, InProcess, Reporter, Runner};
 use etclip::metrics::Breakdown;
@@ -76,7 +76,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 println!("{}", serde_json::to_string_pretty(&settings)?);
                 return Ok(ExitCode::SUCCESS);
             }
-            eval_cmd(&settings, args.quiet, args.fail_on_error)
+            eval_cmd(&settings, &args)
         }
         Command::Failures(args) => {
             print!("{}", etclip::failures::command(&args)?);
@@ -153,7 +153,7 @@ impl Reporter for Bar {
     }
 }
 
-fn eval_cmd(s: &EvalSettings, quiet: bool, fail_on_error: bool) -> Result<ExitCode> {
+fn eval_cmd(s: &EvalSettings, args: &EvalArgs) -> Result<ExitCode> {
     let start = Instant::now();
     let all = loader::list(&s.source_spec)
         .with_context(|| format!("listing episodes of {}", s.source))?;
@@ -213,7 +213,7 @@ fn eval_cmd(s: &EvalSettings, quiet: bool, fail_on_error: bool) -> Result<ExitCo
         std::fs::remove_file(s.out.join(report::RESULTS))?;
     }
     report::write_planned(&s.out, planned.iter().map(String::as_str))?;
-    let bar = if quiet {
+    let bar = if args.quiet || args.json {
         ProgressBar::hidden()
     } else {
         ProgressBar::new(refs.len() as u64)
@@ -236,9 +236,13 @@ fn eval_cmd(s: &EvalSettings, quiet: bool, fail_on_error: bool) -> Result<ExitCo
         serde_json::to_value(s)?,
     );
     report::write_summary(&s.out, &summary)?;
-    print!("{}", summary.markdown());
-    println!("wrote {}", s.out.display());
-    if fail_on_error && summary.errors > 0 {
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else if !args.quiet {
+        print!("{}", summary.markdown());
+        println!("wrote {}", s.out.display());
+    }
+    if args.fail_on_error && summary.errors > 0 {
         eprintln!("error: {} errored (--fail-on-error); every result is in {}", report::count(summary.errors, "episode"), s.out.display());
         return Ok(ExitCode::from(1));
     }

@@ -151,3 +151,16 @@ fn usage_errors_exit_2_and_runtime_errors_exit_1() {
     let err = error_line(&["eval", "--policy", "/no/such/checkpoint", "--limit", "1", "--out", "/tmp/etclip-unused-ckpt", "--overwrite", "-q"], 1);
     assert!(err.contains("/no/such/checkpoint"), "{err}");
 }
+
+#[test]
+fn quiet_prints_nothing_and_json_prints_the_summary() {
+    let dir = temp_dir("cli-quiet-json");
+    let out = dir.display().to_string();
+    let quiet = etclip(&["eval", "--episodes", &format!("{REPO}/episodes"), "--limit", "1", "--out", &out, "-q"]);
+    assert!(quiet.status.success() && quiet.stdout.is_empty(), "{quiet:?}");
+    let json = etclip(&["eval", "--episodes", &format!("{REPO}/episodes"), "--limit", "1", "--out", &out, "--overwrite", "--json"]);
+    let summary: serde_json::Value = serde_json::from_slice(&json.stdout).expect("stdout is summary.json");
+    let file: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!((summary["episodes"].clone(), summary["sr"].clone()), (file["episodes"].clone(), file["sr"].clone()));
+    let _ = std::fs::remove_dir_all(&dir);
+}
