@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
-use crate::args::{parse_shard, repo_root, EnvArgs, PolicyArgs, SourceArgs};
+use crate::args::{parse_shard, EnvArgs, PolicyArgs, SourceArgs};
 use crate::eval::EvalSettings;
 use crate::policy::{Endpoint, PolicySpec};
 
@@ -91,7 +91,7 @@ pub struct EvalArgs {
     /// result is written: what CI gates on. Without it such a run exits 0, its errors counted in summary.json.
     #[arg(long)]
     pub fail_on_error: bool,
-    /// Output folder (default: runs/<source>-<policy>-<unix time>).
+    /// Output folder (default: runs/<source>-<policy>-<unix time> in the current folder).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Skip episodes already in <out>/results.jsonl and add to it.
@@ -153,7 +153,7 @@ impl EvalArgs {
             let now = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_secs());
-            repo_root().join("runs").join(format!("{tag}-{pol}-{now}"))
+            PathBuf::from("runs").join(format!("{tag}-{pol}-{now}"))
         });
         if !self.resume && !self.overwrite && out.join(crate::report::RESULTS).exists() {
             return Err(format!(
