@@ -9,7 +9,7 @@
 //! nothing held for a put, no visible sink basin), the step is a failure with
 //! that reason, as ALFRED's `va_interact` reports it.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeSet, HashMap};
 
 use serde::Serialize;
 use serde_json::{json, Value};
@@ -17,7 +17,7 @@ use serde_json::{json, Value};
 use crate::agent::{Decision, Mask, Observation, Sight, Target};
 use crate::episode::Episode;
 use crate::episode::Vec3;
-use crate::sim::{Frame, InstanceMap, Metadata, ObjectMeta, SimError, Simulator};
+use crate::sim::{Frame, InstanceMap, Metadata, ObjectMeta, SimError, Simulator, EYE_ABOVE_AGENT};
 use crate::vocab::Action;
 
 /// How steps are counted for path-length weighting.
@@ -545,8 +545,16 @@ impl<S: Simulator> AlfredEnv<S> {
 
     /// [`InstanceRule::ValidForAction`].
     fn class_instance(&mut self, action: Action, class: &str) -> Result<Result<String, String>, SimError> {
-        let map = self.instance_map()?.clone();
+        let map = self.instance_map()?;
         let (pixels, centroids) = map.pixel_stats();
+        let frame_centre = (map.width as f64 / 2.0, map.height as f64 / 2.0);
+        // Per shown object: its pixel count, centroid and distance from the frame's centre.
+        let shown: HashMap<String, (usize, (f64, f64), f64)> = (0..map.ids.len())
+            .filter_map(|k| {
+                let c = centroids[k]?;
+                map.ids[k].clone().map(|id| (id, (pixels[k], c, map.off_centre(c))))
+            })
+            .collect();
         let held = self.meta.held();
         let last = self.last_interaction.as_ref().filter(|l| l.class == class);
         let last_pos = last.and_then(|l| l.object_id.as_deref()).and_then(|id| self.meta.object(id)).map(|o| o.position);
@@ -558,10 +566,9 @@ impl<S: Simulator> AlfredEnv<S> {
             .iter()
             .filter(|o| type_of(&o.object_id) == class && Some(o.object_id.as_str()) != held && o.is_interactive())
             .filter_map(|o| {
-                let k = map.label_of(&o.object_id);
-                let shown = k.map_or(0, |k| pixels[k]);
-                (shown > 0 || o.visible).then(|| {
-                    let centroid = k.and_then(|k| centroids[k]);
+                let seen = shown.get(&o.object_id);
+                (seen.is_some() || o.visible).then(|| {
+                    let centroid = seen.map(|s| s.1);
                     let d = o.position.sub(eye);
                     let off_axis = 1.0 - d.dot(view) / d.norm().max(1e-9);
                     // E.T.'s same-class rule: nearest the last instance (in the world: its mask may be gone).
@@ -572,12 +579,9 @@ impl<S: Simulator> AlfredEnv<S> {
                         (Some(l), None) => centroid.map_or(f64::MAX, |(x, y)| {
                             (x - l.centroid.0).powi(2) + (y - l.centroid.1).powi(2)
                         }),
-                        (None, _) => match centroid {
-                            Some((x, y)) => ((x / map.width as f64 - 0.5).powi(2) + (y / map.height as f64 - 0.5).powi(2)).sqrt(),
-                            None => 1.0 + off_axis,
-                        },
+                        (None, _) => seen.map_or(1.0 + off_axis, |s| s.2),
                     };
-                    Candidate { id: o.object_id.clone(), fits: admits(action, o), visible: o.visible, shown: shown > 0, rank, centroid }
+                    Candidate { id: o.object_id.clone(), fits: admits(action, o), visible: o.visible, shown: seen.is_some(), rank, centroid }
                 })
             })
             .collect();
@@ -589,21 +593,18 @@ impl<S: Simulator> AlfredEnv<S> {
             return Ok(Err(format!("no visible instance of class {class}")));
         };
         let mut id = best.id.clone();
-        if self.settings.basin_fix && matches!(class, "Sink" | "Bathtub") {
-            let basin = format!("{}|{class}Basin", id.split("|").take(4).collect::<Vec<_>>().join("|"));
-            if candidates.iter().any(|c| c.id == basin) {
-                id = basin;
-            }
+        if let Some(basin) = basin_of(&id).filter(|b| self.settings.basin_fix && candidates.iter().any(|c| &c.id == b)) {
+            id = basin;
         }
-        let centroid = best.centroid.unwrap_or((map.width as f64 / 2.0, map.height as f64 / 2.0));
+        let centroid = best.centroid.unwrap_or(frame_centre);
         self.last_interaction = Some(LastInteraction { class: class.to_string(), object_id: Some(id.clone()), centroid });
         Ok(Ok(id))
     }
 
-    /// The camera's position (THOR's eye is 0.675 m above the agent's reported y).
+    /// The camera's position.
     fn eye(&self) -> Vec3 {
         let p = self.meta.agent.position;
-        Vec3 { x: p.x, y: p.y + 0.675, z: p.z }
+        Vec3 { x: p.x, y: p.y + EYE_ABOVE_AGENT, z: p.z }
     }
 
     /// The unit view direction: yaw 0 looks along +z, 90 along +x; a positive horizon looks down.
@@ -678,14 +679,18 @@ impl<S: Simulator> AlfredEnv<S> {
         };
         // E.T.'s mask_to_object: "Sink|..." -> "Sink|...|SinkBasin" (likewise
         // Bathtub) when that basin is itself a candidate.
-        if self.settings.basin_fix && matches!(type_of(winner), "Sink" | "Bathtub") {
-            let basin = format!("{winner}|{}Basin", type_of(winner));
-            if candidates.contains(&basin.as_str()) {
-                return Ok(Ok(basin));
-            }
+        if let Some(basin) = basin_of(winner).filter(|b| self.settings.basin_fix && candidates.contains(&b.as_str())) {
+            return Ok(Ok(basin));
         }
         Ok(Ok(winner.to_string()))
     }
+}
+
+/// The basin of a Sink or Bathtub objectId (of the fixture or of the basin itself), whose id extends the
+/// fixture's: "Sink|x|y|z" -> "Sink|x|y|z|SinkBasin".
+fn basin_of(id: &str) -> Option<String> {
+    let fixture = matches!(type_of(id), "Sink" | "Bathtub").then(|| id.split('|').take(4).collect::<Vec<_>>().join("|"))?;
+    Some(format!("{fixture}|{}Basin", type_of(id)))
 }
 
 /// The object type encoded in a THOR objectId ("Apple|+1.00|..." -> "Apple").

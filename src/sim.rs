@@ -134,7 +134,15 @@ pub struct InstanceMap {
     pub ids: Vec<Option<String>>,
 }
 
+/// The camera's height above the agent's reported position y (THOR's default agent).
+pub const EYE_ABOVE_AGENT: f64 = 0.675;
+
 impl InstanceMap {
+    /// How far a pixel (x, y) lies from the frame's centre, in frame widths and heights.
+    pub fn off_centre(&self, (x, y): (f64, f64)) -> f64 {
+        ((x / self.width as f64 - 0.5).powi(2) + (y / self.height as f64 - 0.5).powi(2)).sqrt()
+    }
+
     /// The label whose colour is this object's.
     pub fn label_of(&self, object_id: &str) -> Option<usize> {
         self.ids.iter().position(|id| id.as_deref() == Some(object_id))

@@ -22,7 +22,7 @@ use crate::episode::{
     ApiAction, HighDiscreteAction, HighPddl, LowAction, LowArgs, LowDiscreteAction, Plan,
     PlannerAction,
 };
-use crate::sim::{Metadata, ObjectMeta, SimError, Simulator};
+use crate::sim::{Metadata, ObjectMeta, SimError, Simulator, EYE_ABOVE_AGENT};
 use crate::vocab::{Action, TaskType};
 
 use super::nav::{self, Move, Paths};
@@ -35,8 +35,6 @@ const MAX_PROBES: usize = 32;
 /// Interaction distance of THOR (metres); poses a little beyond are still tried
 /// for large objects, whose extent THOR measures rather than their centre.
 const VISIBILITY: f64 = 1.5;
-/// Camera height above the agent's position (THOR's default agent).
-const EYE_ABOVE_AGENT: f64 = 0.675;
 
 /// Why a sampled task could not be planned. The generator counts these by [`Fail::reason`].
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -656,8 +654,7 @@ impl<'a, S: Simulator> Expert<'a, S> {
     fn faces(&mut self, target: &str) -> Result<bool> {
         let map = self.env.sim().instances()?;
         let (_, centroids) = map.pixel_stats();
-        let (w, h) = (map.width as f64, map.height as f64);
-        let off = |k: usize| centroids[k].map(|(x, y)| (x / w - 0.5).powi(2) + (y / h - 0.5).powi(2));
+        let off = |k: usize| centroids[k].map(|c| map.off_centre(c));
         let Some(mine) = map.label_of(target).and_then(off) else {
             return Ok(false);
         };
