@@ -8,6 +8,7 @@ plain data that is cheap to cross into Rust:
 - frame() -> the last event's RGB frame as raw HxWx3 bytes (rendered on request);
 - instances() -> (uint32 little-endian label bytes HxW, list of objectId or None
   per label), built from instance_segmentation_frame and color_to_object_id;
+- drawn_instances() -> the same for what the RGB frame shows (the stub's drawn_instance_segmentation_frame);
 - depth() -> the last event's depth frame in metres as float32 little-endian bytes HxW.
 
 No ALFRED semantics live here: which calls to send is the Rust env's job.
@@ -59,7 +60,16 @@ class Bridge:
         return np.ascontiguousarray(self.event.frame, dtype=np.uint8).tobytes()
 
     def instances(self):
-        seg = np.asarray(self.event.instance_segmentation_frame, dtype=np.uint8)
+        return self._labels(self.event.instance_segmentation_frame)
+
+    def drawn_instances(self):
+        # the stub's segmentation of what RGB shows (its instance segmentation also shows the objects THOR's
+        # rule sees that its boxes hide); on AI2-THOR the two are one
+        seg = getattr(self.event, "drawn_instance_segmentation_frame", None)
+        return self._labels(self.event.instance_segmentation_frame if seg is None else seg)
+
+    def _labels(self, seg):
+        seg = np.asarray(seg, dtype=np.uint8)
         key = (seg[..., 0].astype(np.uint32) << 16) | (seg[..., 1].astype(np.uint32) << 8) | seg[..., 2]
         colors, labels = np.unique(key.reshape(-1), return_inverse=True)
         lookup = self.event.color_to_object_id

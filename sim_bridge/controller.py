@@ -88,8 +88,9 @@ def _drawn_parts(o, is_open: bool, reachable, fixtures) -> list:
     """What the renderer draws of a fixture, (lo, hi) parts. The world's rules keep its whole box; these
     rules only keep ALFRED's boxes, which bound everything that stood on or in the fixture, from hiding
     what THOR's meshes show:
-    - an open drawer: pulled out towards the agent by DRAWER_PULL of its depth; any other open enclosed
-      receptacle: only its back wall, 4 cm deep;
+    - an open drawer: what shows of it closed, pulled out towards the agent by DRAWER_PULL of its depth
+      (over the floor the agent stands on, as THOR's does); any other open enclosed receptacle: only its
+      back wall, 4 cm deep;
     - a box over reachable floor: less those cells (_off_the_floor);
     - a worktop: a hole where a sink sits in it (the rim at its objectId's height, vocab.json's pivot), and
       no more than 3 cm of overhang in front of the doors and drawers below it (its box reaches over them
@@ -98,11 +99,12 @@ def _drawn_parts(o, is_open: bool, reachable, fixtures) -> list:
       was taken out of it reaches out over the worktop; THOR's agent never stands under one)."""
     lo, hi = o.lo.copy(), o.hi.copy()
     pose = o.interaction_pose
-    if pose and o.enclosed and is_open and o.type == "Drawer":
+    if pose and o.enclosed and is_open and o.type == "Drawer":  # what shows of it closed, pulled out
         axis, away = _facing(pose)
-        shift = -away * DRAWER_PULL * (hi[axis] - lo[axis])
-        lo[axis], hi[axis] = lo[axis] + shift, hi[axis] + shift
-    elif pose and o.enclosed and is_open:
+        step = np.zeros(3)
+        step[axis] = -away * DRAWER_PULL * (hi[axis] - lo[axis])
+        return [(plo + step, phi + step) for plo, phi in _off_the_floor(lo, hi, reachable)]
+    if pose and o.enclosed and is_open:
         axis, away = _facing(pose)
         if away > 0:
             lo[axis] = hi[axis] - 0.04
@@ -216,10 +218,19 @@ class Event:
 
     @property
     def instance_segmentation_frame(self):
+        """THOR's: every object its visibility rule sees has pixels (see Controller._unhide)."""
+        return self._painted("seg", "instance")
+
+    @property
+    def drawn_instance_segmentation_frame(self):
+        """The stub's own: the segmentation of what the RGB frame shows, for perception labels."""
+        return self._painted("drawn_seg", "drawn")
+
+    def _painted(self, key, labels):
         f = self._render()
-        if "seg" not in f:
-            f["seg"] = paint(f["instance"], f["colors"])  # -1 (no object) takes the last colour, black
-        return f["seg"]
+        if key not in f:
+            f[key] = paint(f[labels], f["colors"])  # -1 (no object) takes the last colour, black
+        return f[key]
 
     def _color_maps(self):
         f = self._render()
@@ -462,13 +473,15 @@ class Controller:
 
     # ---- rendering
     def _render(self, s):
-        """Frames for a snapshot: rgb, depth, instance (index into ids, -1 none), ids; seg is made on demand."""
+        """Frames for a snapshot: rgb, depth, instance (index into ids, -1 none), drawn (the same as RGB shows
+        it), ids; seg and drawn_seg are made on demand."""
         h, w = self._height, self._width
         try:
             from .render import Renderer, RenderView, Room
         except ImportError:  # renderer not installed: black frames, nothing segmented
             return {"rgb": np.zeros((h, w, 3), np.uint8), "depth": np.zeros((h, w), np.float32),
-                    "instance": np.full((h, w), -1, np.int32), "ids": [], "colors": np.zeros((1, 3), np.uint8)}
+                    "instance": np.full((h, w), -1, np.int32), "drawn": np.full((h, w), -1, np.int32), "ids": [],
+                    "colors": np.zeros((1, 3), np.uint8)}
         world = self._world
         if self._renderer is None:
             self._renderer = Renderer(w, h, fov=C.FIELD_OF_VIEW)
@@ -484,13 +497,40 @@ class Controller:
         view = RenderView(boxes=boxes, seeds=seeds, static_count=static_rows, room=self._room[1],
                           palette_seed=world.scene.palette_seed, camera=(ax, ay + C.EYE_HEIGHT, az, rot, hor))
         fr = self._renderer.render(view)
+        instance = self._unhide(view, fr.instance, ids, s)
         depth = fr.depth
         if self.depth_format == DepthFormat.Millimeters:
             depth = depth * 1000.0
         elif self.depth_format == DepthFormat.Normalized:
             depth = np.clip(depth / NORMALIZED_DEPTH_RANGE, 0.0, 1.0)
-        return {"rgb": fr.rgb, "depth": depth.astype(np.float32, copy=False), "instance": fr.instance, "ids": ids,
+        return {"rgb": fr.rgb, "depth": depth.astype(np.float32, copy=False), "instance": instance, "drawn": fr.instance, "ids": ids,
                 "colors": colors}
+
+    def _unhide(self, view, instance, ids, s):
+        """THOR counts an object visible when a ray reaches some part of it, so a visible object always has
+        pixels in THOR's segmentation. The stub's boxes are coarser than THOR's meshes and can hide such an
+        object entirely (a knife behind a toaster's box, a cup deep in a cabinet): its silhouette is then
+        drawn over its occluders in the instance map, so a mask from the segmentation reaches it as on
+        THOR, except over an object it would erase. RGB and depth stay as drawn."""
+        wanted = {t["objectId"] for t, v in zip(s.templates, s.visible.tolist()) if v} - set(s.held)
+        if not wanted:
+            return instance
+        drawn = np.flatnonzero(np.bincount(instance.ravel() + 1, minlength=len(ids) + 1)[1:])
+        hidden = wanted - {ids[r] for r in drawn.tolist()}
+        rows = [r for r, i in enumerate(ids) if i in hidden]
+        if not rows:
+            return instance
+        over = self._renderer.silhouettes(view, rows)
+        cover = over >= 0
+        # per object (a fixture's parts are one), not per row; the room is the last index
+        index = {}
+        row_object = np.array([index.setdefault(i, len(index)) for i in ids] + [len(ids)], np.int64)
+        owner = row_object[instance]  # instance -1 picks the room's entry
+        n = len(ids) + 1
+        erased = np.bincount(owner[cover], minlength=n) == np.bincount(owner.ravel(), minlength=n)
+        erased[-1] = False
+        cover &= ~erased[owner]
+        return np.where(cover, over, instance)
 
     def _box_table(self, templates):
         """RenderView rows (statics first, sliced-away objects left out; a fixture may take several rows,

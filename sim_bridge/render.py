@@ -548,6 +548,16 @@ class Renderer:
         col, row = self._to_pixels(xc, yc, zc)
         return (zc > NEAR) & (col >= -0.5) & (col <= self.width - 0.5) & (row >= -0.5) & (row <= self.height - 0.5)
 
+    def silhouettes(self, view: RenderView, rows) -> np.ndarray:
+        """Instance map (H, W) int32 of boxes[rows] drawn alone, nothing in front of them (-1 elsewhere)."""
+        boxes = np.asarray(view.boxes, np.float32).reshape(-1, 8)
+        seeds = np.asarray(view.seeds, np.int64).reshape(-1)
+        pose = _Pose(self, view.camera)
+        shape = (self.height, self.width)
+        img, ids, zbuf = np.zeros(shape, np.uint32), np.full(shape, -1, np.int16), np.full(shape, np.inf, np.float32)
+        self._draw_all(self._visible(pose, self._prims(boxes, seeds, rows)), pose, img, ids, zbuf)
+        return ids.astype(np.int32)
+
     # ---- caching ----------------------------------------------------------------------------------
     def _render(self, view, want_rgb, want_inst, want_depth, colors) -> Frames:
         boxes = np.asarray(view.boxes, np.float32).reshape(-1, 8)

@@ -241,7 +241,7 @@ impl<S: Simulator> AlfredEnv<S> {
                 Sight::Rgb => self.sim.frame()?,
                 Sight::Oracle => {
                     let depth = self.sim.depth()?;
-                    crate::vision::oracle_frame(self.instance_map()?, &depth)
+                    crate::vision::oracle_frame(&self.sim.drawn_instances()?, &depth)
                 }
             };
             self.frame = Some((s, frame));

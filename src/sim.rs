@@ -193,8 +193,13 @@ pub trait Simulator {
     fn step(&mut self, action: &Value) -> Result<Metadata, SimError>;
     /// RGB frame of the last event.
     fn frame(&mut self) -> Result<Frame, SimError>;
-    /// Instance segmentation of the last event.
+    /// Instance segmentation of the last event, as interactions resolve against it: on the stub every
+    /// object THOR's visibility rule sees has pixels, even where the stub's boxes hide it.
     fn instances(&mut self) -> Result<InstanceMap, SimError>;
+    /// The segmentation of what the RGB frame shows (perception labels, the oracle); on AI2-THOR the same.
+    fn drawn_instances(&mut self) -> Result<InstanceMap, SimError> {
+        self.instances()
+    }
     /// Depth of the last event (pretraining targets; the agent never sees it).
     fn depth(&mut self) -> Result<DepthMap, SimError>;
     /// Running totals of simulator and bridge time (zero where not measured).
@@ -313,6 +318,32 @@ mod py {
             r
         }
 
+        /// An instance map from the bridge's `method`.
+        fn labels(&mut self, method: &str) -> Result<InstanceMap, SimError> {
+            let (width, height) = (self.width, self.height);
+            self.call(method, None, |o| {
+                let (labels, ids): (Bound<'_, PyBytes>, Vec<Option<String>>) =
+                    o.extract().map_err(|e| py_err(o.py(), e))?;
+                let raw = labels.as_bytes();
+                let n = width * height;
+                if raw.len() != n * 4 {
+                    return Err(SimError::Protocol(format!(
+                        "instance labels have {} bytes, want {}",
+                        raw.len(),
+                        n * 4
+                    )));
+                }
+                let labels: Vec<u32> = raw
+                    .chunks_exact(4)
+                    .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect();
+                if labels.iter().any(|&l| l as usize >= ids.len()) {
+                    return Err(SimError::Protocol("instance label out of range".into()));
+                }
+                Ok(InstanceMap { width, height, labels, ids })
+            })
+        }
+
         pub fn start(cfg: &SimConfig) -> Result<PySim, SimError> {
             Python::attach(|py| {
                 let r = (|| -> PyResult<Py<PyAny>> {
@@ -366,28 +397,10 @@ mod py {
         }
 
         fn instances(&mut self) -> Result<InstanceMap, SimError> {
-            let (width, height) = (self.width, self.height);
-            self.call("instances", None, |o| {
-                let (labels, ids): (Bound<'_, PyBytes>, Vec<Option<String>>) =
-                    o.extract().map_err(|e| py_err(o.py(), e))?;
-                let raw = labels.as_bytes();
-                let n = width * height;
-                if raw.len() != n * 4 {
-                    return Err(SimError::Protocol(format!(
-                        "instance labels have {} bytes, want {}",
-                        raw.len(),
-                        n * 4
-                    )));
-                }
-                let labels: Vec<u32> = raw
-                    .chunks_exact(4)
-                    .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                    .collect();
-                if labels.iter().any(|&l| l as usize >= ids.len()) {
-                    return Err(SimError::Protocol("instance label out of range".into()));
-                }
-                Ok(InstanceMap { width, height, labels, ids })
-            })
+            self.labels("instances")
+        }
+        fn drawn_instances(&mut self) -> Result<InstanceMap, SimError> {
+            self.labels("drawn_instances")
         }
 
         fn depth(&mut self) -> Result<DepthMap, SimError> {

@@ -657,7 +657,8 @@ fn a_small_object_thor_calls_visible_is_reached_without_pixels() {
     let mut e = scene(objects.clone(), &[]);
     let r = class(&mut e, Action::PickupObject, "ButterKnife");
     assert_eq!((r.success, r.object_id.as_deref()), (true, Some(knife)));
-    // Its mask, as a perfect detector gives it, is empty: the mask ceiling cannot reach it.
+    // A segmentation without its pixels gives an empty mask, which va_interact cannot resolve (the stub's
+    // segmentation therefore draws what THOR's rule sees, even where its boxes hide it).
     let mut e = scene(objects.clone(), &[]);
     let r = act(&mut e, Action::PickupObject, Some(Target::InstanceMask(knife.into())));
     assert!(!r.success && r.error.contains("Bad interact mask"), "{}", r.error);

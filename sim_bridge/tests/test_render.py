@@ -3,13 +3,14 @@ on the numpy reference and on the native build (skipped when it is not built); t
 the numpy pictures bit for bit."""
 
 import itertools
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from sim_bridge import render
 from sim_bridge.bench import random_walk, synthetic_kitchen
-from sim_bridge.controller import _off_the_floor
+from sim_bridge.controller import DRAWER_PULL, _drawn_parts, _off_the_floor
 from sim_bridge.render import Renderer, RenderView, Room, class_names
 
 NAMES = class_names()
@@ -280,6 +281,18 @@ def test_a_fixture_over_the_walkable_floor_is_drawn_without_it():
         assert (l[1], h[1]) == (0.9, 0.95)
         assert not any(l[0] < i * 0.25 < h[0] and l[2] < j * 0.25 < h[2] for i, j in reach)
 
+
+
+def test_an_open_drawer_is_pulled_out_over_the_floor():
+    """It slides out over the cells the agent stands on (as on THOR) instead of being cut away with them."""
+    drawer = SimpleNamespace(lo=np.array([0.0, 0.1, 0.9]), hi=np.array([0.5, 0.3, 1.4]), type="Drawer",
+                             enclosed=True, interaction_pose=(0.25, 0.25, 0.0, 30.0), p={"openable": True})
+    reach = {(i, j) for i in range(-2, 4) for j in range(-2, 4)}  # the floor up to z = 0.875, in front of it
+    (closed,) = _drawn_parts(drawer, False, reach, [])
+    (pulled,) = _drawn_parts(drawer, True, reach, [])
+    assert np.allclose(closed[0], drawer.lo) and np.allclose(closed[1], drawer.hi)
+    assert np.allclose(pulled[0] - closed[0], [0.0, 0.0, -DRAWER_PULL * 0.5])
+    assert np.allclose(pulled[1] - closed[1], [0.0, 0.0, -DRAWER_PULL * 0.5])
 
 def test_in_view():
     r = Renderer()

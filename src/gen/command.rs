@@ -96,6 +96,9 @@ impl<S: Simulator> Simulator for Counted<S> {
     fn instances(&mut self) -> Result<InstanceMap, SimError> {
         self.sim.instances()
     }
+    fn drawn_instances(&mut self) -> Result<InstanceMap, SimError> {
+        self.sim.drawn_instances()
+    }
     fn depth(&mut self) -> Result<DepthMap, SimError> {
         self.sim.depth()
     }

@@ -139,7 +139,7 @@ fn walk<S: Simulator>(
         let obs = env.observe(Some(Sight::Rgb)).map_err(sim_err)?;
         let frame = obs.frame.cloned().expect("a sight renders the frame");
         let decision = expert.act(&obs).map_err(|e| plan_err(&e))?;
-        let inst = env.sim().instances().map_err(sim_err)?;
+        let inst = env.sim().drawn_instances().map_err(sim_err)?;
         let target = match &decision.target {
             Some(Target::ObjectId(id)) => Some(id.as_str()),
             _ => None,

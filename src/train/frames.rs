@@ -54,7 +54,7 @@ pub fn replay<S: Simulator>(
         let decision = expert.act(&obs).map_err(|e| ReplayError::Plan { episode: episode.id.clone(), message: e.to_string() })?;
         let (cells, depths) = match labels {
             Some((grid, every)) if frames.len() % every == 0 => {
-                (cell_labels(&env.sim().instances().map_err(sim_err)?, grid), cell_depths(&env.sim().depth().map_err(sim_err)?, grid))
+                (cell_labels(&env.sim().drawn_instances().map_err(sim_err)?, grid), cell_depths(&env.sim().depth().map_err(sim_err)?, grid))
             }
             _ => (vec![], vec![]),
         };
