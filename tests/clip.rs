@@ -1,5 +1,5 @@
-//! etclip's CLIP against Hugging Face's (the fixture written by tools/clip_fixture.py), its gradients,
-//! tokenizers and model folders.
+//! etclip's CLIP against Hugging Face's (the fixtures written by tools/clip_fixture.py,
+//! tools/clip_preprocess_fixture.py and tools/clip_tokenizer_fixture.py), its gradients, tokenizers and model folders.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -8,9 +8,14 @@ use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
 use etclip::clip::{self, ClipConfig, ClipFolder, ClipModel, ClipTokenizer};
 use etclip::nn::{named_vars, var_builder, Mode, Rng};
+use etclip::sim::Frame;
+
+fn fixture_dir(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
+}
 
 fn fixture() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/clip_tiny")
+    fixture_dir("clip_tiny")
 }
 
 fn tensors(name: &str) -> HashMap<String, Tensor> {
@@ -89,7 +94,7 @@ fn tiny() -> (ClipConfig, ClipTokenizer) {
 }
 
 #[test]
-fn every_clip_variable_receives_a_gradient() {
+fn every_clip_variable_gets_a_finite_nonzero_gradient() {
     let (cfg, tok) = tiny();
     let vm = VarMap::new();
     let model = clip::init_seeded(&cfg, &vm, 3).unwrap();
@@ -103,8 +108,19 @@ fn every_clip_variable_receives_a_gradient() {
     let grads = ClipModel::contrastive_loss(&logits).unwrap().backward().unwrap();
     let vars = named_vars(&vm);
     assert!(vars.len() > 40, "{} variables", vars.len());
-    let missing: Vec<&str> = vars.iter().filter(|(_, v)| grads.get(v.as_tensor()).is_none()).map(|(n, _)| n.as_str()).collect();
-    assert!(missing.is_empty(), "no gradient for {missing:?}");
+    for (name, var) in &vars {
+        let g = grads.get(var.as_tensor()).unwrap_or_else(|| panic!("no gradient for {name}"));
+        let values = g.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert!(values.iter().all(|v| v.is_finite()), "{name}: a gradient that is not finite");
+        let norm = values.iter().map(|v| v * v).sum::<f32>().sqrt();
+        // A key bias adds q.b to every score of a query's row, which softmax ignores: its gradient is zero for any
+        // input, here rounding error (about 1e-9, against at least 7e-3 for every other variable).
+        if name.ends_with("k_proj.bias") {
+            assert!(norm < 1e-6, "{name}: gradient norm {norm:e}, where softmax makes it zero");
+        } else {
+            assert!(norm > 1e-6, "{name}: gradient norm {norm:e}");
+        }
+    }
 }
 
 #[test]
@@ -158,4 +174,78 @@ fn a_model_folder_round_trips() {
     let b = back.model.text_features(&ids, &Mode::Eval).unwrap();
     assert_eq!(max_diff(&a, &b), 0.0);
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn png_frame(path: &Path) -> Frame {
+    let img = etclip::trace::Image::load_png(path).unwrap();
+    assert_eq!(img.channels, 3, "{}", path.display());
+    Frame { width: img.width as usize, height: img.height as usize, rgb: img.data }
+}
+
+/// tools/clip_preprocess_fixture.py's frames against transformers' CLIP image processor: the resized and cropped
+/// u8 image bit for bit, and the floats within 1e-5 both of HF's own (sampled) values and of all its values,
+/// which are (u8 / 255 - mean) / std exactly (the generator checks that).
+#[test]
+fn preprocessing_matches_hf_clip_image_processor() {
+    let dir = fixture_dir("clip_preprocess");
+    let meta = json(&dir.join("hf.json"));
+    let cases = meta["cases"].as_object().unwrap();
+    let sizes: Vec<(usize, usize)> = cases.values().map(|c| (c["width"].as_u64().unwrap() as usize, c["height"].as_u64().unwrap() as usize)).collect();
+    assert!(sizes.contains(&(300, 300)) && sizes.iter().any(|(w, h)| w != h), "{sizes:?}");
+    let s = 224;
+    for (name, case) in cases {
+        let frame = png_frame(&dir.join(format!("{name}.png")));
+        let hf = png_frame(&dir.join(format!("{name}_hf.png")));
+        let want_u8: Vec<u8> = (0..3).flat_map(|c| hf.rgb.iter().skip(c).step_by(3).copied()).collect();
+        let got_u8 = clip::image::resize_crop(&frame, s);
+        let differ = got_u8.iter().zip(&want_u8).filter(|(a, b)| a != b).count();
+        assert_eq!((got_u8.len(), differ), (want_u8.len(), 0), "{name}: {differ} of HF's resized values differ");
+
+        let got = clip::pixels(&[&frame], s).unwrap();
+        assert_eq!(got.dims(), [1, 3, s, s]);
+        let got = got.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let want: Vec<f32> = want_u8.iter().enumerate().map(|(i, &v)| (v as f32 / 255.0 - clip::PIXEL_MEAN[i / (s * s)]) / clip::PIXEL_STD[i / (s * s)]).collect();
+        let all = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+        let (idx, values) = (case["indices"].as_array().unwrap(), case["values"].as_array().unwrap());
+        let sampled = idx.iter().zip(values).map(|(i, v)| (got[i.as_u64().unwrap() as usize] - v.as_f64().unwrap() as f32).abs()).fold(0f32, f32::max);
+        eprintln!("{name}: max |etclip - HF| {all:.1e} over all {} values, {sampled:.1e} over HF's {} sampled", got.len(), idx.len());
+        assert!(all < 1e-5 && sampled < 1e-5, "{name}: max diff {all} (all), {sampled} (sampled)");
+    }
+}
+
+/// tools/clip_tokenizer_fixture.py's texts through `tokenizer`: HF's input_ids (padding="max_length", 77): an
+/// over-long text makes `encode_batch`'s rows 77 long, each `encode` is its row without the padding.
+fn check_tokenizer_ids(tokenizer: &Path) {
+    let meta = json(&fixture_dir("clip_tokenizer").join("ids.json"));
+    let texts: Vec<&str> = meta["texts"].as_array().unwrap().iter().map(|t| t.as_str().unwrap()).collect();
+    let want: Vec<Vec<u32>> = serde_json::from_value(meta["input_ids"].clone()).unwrap();
+    let lengths: Vec<usize> = serde_json::from_value(meta["lengths"].clone()).unwrap();
+    let tok = ClipTokenizer::load(tokenizer, &ClipConfig::vit_base_patch32().text_config).unwrap();
+    assert_eq!(tok.max_len(), 77);
+    for (i, text) in texts.iter().enumerate() {
+        assert_eq!(tok.encode(text).unwrap(), want[i][..lengths[i]], "{text:?}");
+    }
+    assert_eq!(tok.encode_batch(&texts).unwrap(), want);
+    eprintln!("{}: {} texts give HF's ids", tokenizer.display(), texts.len());
+}
+
+#[test]
+fn hf_tokenizer_json_subset_gives_hf_ids() {
+    check_tokenizer_ids(&fixture_dir("clip_tokenizer").join("tokenizer_subset.json"));
+}
+
+/// The whole openai/clip-vit-base-patch32 tokenizer.json (2 MB, not in the repo): $CLIP_TOKENIZER_JSON, else where
+/// tools/clip_tokenizer_fixture.py saves it.
+#[test]
+fn openai_clip_tokenizer_json_gives_hf_ids() {
+    let cache = std::env::var_os("XDG_CACHE_HOME").map(PathBuf::from).or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")));
+    let path = std::env::var_os("CLIP_TOKENIZER_JSON").map(PathBuf::from).or_else(|| cache.map(|c| c.join("etclip/clip-vit-base-patch32/tokenizer.json")));
+    match path.filter(|p| p.exists()) {
+        Some(p) => check_tokenizer_ids(&p),
+        None => eprintln!("skipped: no CLIP tokenizer.json (set CLIP_TOKENIZER_JSON or run tools/clip_tokenizer_fixture.py)"),
+    }
 }

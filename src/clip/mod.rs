@@ -6,12 +6,14 @@
 //! and constants where HF has parameters: rust_stack.md §4).
 //!
 //! A model folder holds `config.json`, `model.safetensors` and `tokenizer.json`; [`ClipFolder`] loads one.
+//! [`pixels`] makes HF's `CLIPImageProcessor` input from frames ([`image`]: PIL's bicubic resize, to the bit).
 //! `etclip pretrain-clip` ([`crate::train::clip_pretrain`], above this room) writes such a folder for a tiny CLIP trained on captioned stub
 //! renders ([`captions`]).
 
 pub mod captions;
 pub mod config;
 pub mod encoder;
+pub mod image;
 pub mod text_model;
 pub mod tokenizer;
 pub mod vision_model;
@@ -219,13 +221,10 @@ impl ClipFolder {
     }
 }
 
-/// Frames as CLIP's input: area-resized to `size` x `size`, normalised with [`PIXEL_MEAN`] / [`PIXEL_STD`]
-/// (frames are square, so HF's resize-then-centre-crop is a resize).
+/// Frames as CLIP's input, HF `CLIPImageProcessor`'s `pixel_values` (N, 3, `size`, `size`): [`image::resize_crop`],
+/// x 1/255, normalised with [`PIXEL_MEAN`] / [`PIXEL_STD`].
 pub fn pixels(frames: &[&Frame], size: usize) -> Result<Tensor> {
-    let mut data = Vec::with_capacity(frames.len() * 3 * size * size);
-    for f in frames {
-        data.extend(crate::vision::resize_area_chw(f, size));
-    }
+    let data = frames.iter().flat_map(|f| image::resize_crop(f, size)).map(|v| v as f32 / 255.0).collect();
     normalize(Tensor::from_vec(data, (frames.len(), 3, size, size), &Device::Cpu)?)
 }
 
