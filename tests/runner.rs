@@ -345,7 +345,7 @@ fn class_and_mask_ceilings_on_the_embedded_episodes() {
     }
     assert_eq!(sr[0], 1.0, "objectIds: every episode");
     assert!(sr[1] >= 0.95, "class ceiling {:.3}", sr[1]);
-    assert!(sr[2] >= 0.6 && sr[2] <= sr[1], "mask ceiling {:.3} (class {:.3})", sr[2], sr[1]);
+    assert!(sr[2] >= 0.98, "mask ceiling {:.3}", sr[2]);
 }
 
 #[test]
