@@ -65,6 +65,11 @@ pub struct Preset {
     pub corrective_noise: f32,
     /// Train trajectories rolled out (None = all): at ~70 rollouts/min a core, all 6.6k would take most of the budget.
     pub corrective_limit: Option<usize>,
+    /// Generated demonstrations (`etclip gen --per-type N`) on the procedural floor plans outside ALFRED's
+    /// unseen lists, trained on beside ALFRED's: what the embedded episodes are made of. Left out of
+    /// recipe.json when 0, so older records still match.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub procedural_per_type: usize,
     pub train_split: &'static str,
     pub valid_splits: &'static [&'static str],
     pub epochs: usize,
@@ -73,6 +78,10 @@ pub struct Preset {
     /// Closed-loop evaluation: episodes per split (None = all) and ALFRED's step limit.
     pub eval_limit: Option<usize>,
     pub eval_max_steps: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl Preset {
@@ -91,6 +100,7 @@ impl Preset {
             corrective_per_trajectory: 1,
             corrective_noise: 0.1,
             corrective_limit: Some(2000),
+            procedural_per_type: 0,
             train_split: "train",
             valid_splits: &["valid_seen", "valid_unseen"],
             epochs: 8,
@@ -101,13 +111,15 @@ impl Preset {
         };
         // E.T.'s 20 passes over ALFRED train, on a lighter backbone and without corrective rollouts (neither a
         // better backbone nor DART moved closed-loop SR; samples did: a fit of 231 trajectories needs ~350
-        // samples per episode): about 4 CPU-hours on 2 cores.
+        // samples per episode): about 4 CPU-hours on 2 cores. Procedural demonstrations (about a tenth of
+        // the episodes) teach the floor plans the embedded episodes use.
         let cpu_4h = Preset {
             name: "cpu-4h",
             vision_trajectories: 300,
             vision_epochs: 4,
             corrective_per_trajectory: 0,
             corrective_limit: None,
+            procedural_per_type: 100,
             epochs: 20,
             epoch_length: 20_000,
             ..cpu_3h
@@ -134,6 +146,7 @@ impl Preset {
                 epochs: 1,
                 epoch_length: 16,
                 corrective_limit: None,
+                procedural_per_type: 1,
                 eval_limit: Some(2),
                 eval_max_steps: 30,
                 ..cpu_3h
@@ -221,6 +234,26 @@ pub fn stages(p: &Preset, out: &Path, seed: u64, alfred_root: Option<&Path>, eva
         });
         train.extend(["--corrective".into(), path(&format!("vision/features/{}-corrective", p.train_split))]);
     }
+    if p.procedural_per_type > 0 {
+        let demos = path("procedural");
+        let plans = format!("procedural:{}", procedural_training_plans().iter().map(u32::to_string).collect::<Vec<_>>().join(","));
+        let gen = ["gen", "--floor-plans", &plans, "--per-type", &p.procedural_per_type.to_string(), "--seed", &(1000 + seed).to_string(), "--seen-split", p.train_split, "--out", &demos];
+        out_stages.push(Stage { name: "procedural".into(), commands: vec![gen.iter().map(|w| w.to_string()).collect()], threads: 1 });
+        out_stages.push(Stage {
+            name: "procedural-features".into(),
+            commands: (0..p.shards)
+                .map(|i| {
+                    let shard = format!("{i}/{}", p.shards);
+                    ["pretrain-vision", "--skip-pretrain", "--out", &vision, "--episodes", &demos, "--cache", p.train_split, "--shard", &shard, "-q"]
+                        .iter()
+                        .map(|w| w.to_string())
+                        .collect()
+                })
+                .collect(),
+            threads: 1,
+        });
+        train.extend(["--extra-episodes".into(), demos]);
+    }
     out_stages.push(Stage {
         name: "train".into(),
         commands: vec![cmd(&["train", "--vision", &vision, "--out", &path("et"), "--split", p.train_split, "--valid", &valid, "--cached-only", "--resume", "-q"], &train)],
@@ -235,8 +268,28 @@ pub fn stages(p: &Preset, out: &Path, seed: u64, alfred_root: Option<&Path>, eva
             }
             out_stages.push(Stage { name: format!("eval-{split}"), commands: vec![cmd(&args, &extra)], threads: 1 });
         }
+        if p.procedural_per_type > 0 {
+            let embedded = crate::embedded::episodes_dir().display().to_string();
+            // as the README's main command runs the shipped checkpoint
+            let args = ["eval", "--episodes", &embedded, "--policy", &path("et"), "--workers", "2", "--resume", "-q", "--out", &path("eval/embedded")];
+            let mut command: Vec<String> = args.iter().map(|w| w.to_string()).collect();
+            if let Some(n) = p.eval_limit {
+                command.extend(["--limit".into(), n.to_string()]);
+            }
+            out_stages.push(Stage { name: "eval-embedded".into(), commands: vec![command], threads: 1 });
+        }
     }
     out_stages
+}
+
+/// The procedural floor plans a recipe may train on: every room's 30, less ALFRED's valid- and test-unseen
+/// numbers (the embedded episodes' unseen plans among them).
+fn procedural_training_plans() -> Vec<u32> {
+    [1..=30, 201..=230, 301..=330, 401..=430]
+        .into_iter()
+        .flatten()
+        .filter(|&n| crate::gen::rules::split_of(n, "train") == "train")
+        .collect()
 }
 
 /// What `<out>/recipe.json` holds: the preset, the seed and each finished stage.

@@ -21,7 +21,7 @@ fn smoke_recipe_runs_every_stage_once() {
     recipe(&out);
     let record: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("recipe.json")).unwrap()).unwrap();
     let names: Vec<&str> = record["done"].as_array().unwrap().iter().map(|d| d["stage"]["name"].as_str().unwrap()).collect();
-    assert_eq!(names, ["vision", "features", "corrective", "train", "eval-valid_unseen"]);
+    assert_eq!(names, ["vision", "features", "corrective", "procedural", "procedural-features", "train", "eval-valid_unseen", "eval-embedded"]);
     assert_eq!(record["seed"], 3);
     let pretrain: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("vision/pretrain.json")).unwrap()).unwrap();
     assert!(pretrain["held_out"]["object_cells"].as_u64().unwrap() > 0, "{pretrain}");
@@ -29,7 +29,7 @@ fn smoke_recipe_runs_every_stage_once() {
     assert_eq!(summary["episodes"], 2, "{summary}");
 
     let again = recipe(&out);
-    assert_eq!(again.matches("skipped").count(), 5, "{again}");
+    assert_eq!(again.matches("skipped").count(), 8, "{again}");
     let _ = std::fs::remove_dir_all(&out);
 }
 
@@ -44,4 +44,23 @@ fn the_oracle_recipe_is_cpu_3h_on_perfect_vision() {
     assert_eq!(a[1..], b[1..]);
     assert!(b[0].commands[0].iter().any(|w| w == "--oracle") && !a[0].commands[0].iter().any(|w| w == "--oracle"));
     assert!(serde_json::to_value(&cnn).unwrap().get("vision_oracle").is_none());
+    assert!(serde_json::to_value(&cnn).unwrap().get("procedural_per_type").is_none());
+}
+
+/// cpu-4h's procedural demonstrations come from seen floor plans only: none of the embedded episodes'
+/// unseen plans (10, 219, 308, 424) nor ALFRED's test-unseen ones.
+#[test]
+fn procedural_demonstrations_stay_off_the_unseen_floor_plans() {
+    use etclip::recipe::{stages, Preset};
+    let s = stages(&Preset::named("cpu-4h").unwrap(), Path::new("runs/x"), 1, None, true);
+    let gen = &s.iter().find(|s| s.name == "procedural").unwrap().commands[0];
+    let plans = &gen[gen.iter().position(|w| w == "--floor-plans").unwrap() + 1];
+    let nums: Vec<u32> = plans.strip_prefix("procedural:").unwrap().split(',').map(|n| n.parse().unwrap()).collect();
+    assert_eq!(nums.len(), 120 - 12);
+    for unseen in [10, 219, 308, 424, 9, 29, 215, 226, 315, 325, 404, 425] {
+        assert!(!nums.contains(&unseen), "{unseen}");
+    }
+    let train = &s.iter().find(|s| s.name == "train").unwrap().commands[0];
+    assert!(train.windows(2).any(|w| w[0] == "--extra-episodes" && w[1] == "runs/x/procedural"));
+    assert_eq!(s.last().unwrap().name, "eval-embedded");
 }

@@ -359,6 +359,11 @@ pub struct TrainArgs {
     /// the splits are: teacher-forced accuracy on the way back after a wrong move (repeatable).
     #[arg(long, value_name = "DIR")]
     pub valid_corrective: Vec<PathBuf>,
+    /// Generated episodes (`etclip gen` folders) trained on beside the split: their episodes of the same
+    /// split, features cached with `pretrain-vision --episodes DIR --cache SPLIT` into the same folder
+    /// (repeatable).
+    #[arg(long, value_name = "DIR")]
+    pub extra_episodes: Vec<PathBuf>,
     /// Use at most N training episodes (spread over the split).
     #[arg(long)]
     pub limit: Option<usize>,
@@ -420,7 +425,15 @@ pub fn train(a: &TrainArgs) -> Result<()> {
         check_resumed_objective(a)?;
     }
     let (bb_cfg, bb_vm, _) = load_backbone(&a.vision)?;
-    let train_eps = a.data.episodes(&a.split, a.limit)?;
+    let mut train_eps = a.data.episodes(&a.split, a.limit)?;
+    for dir in &a.extra_episodes {
+        let extra = DataArgs { alfred_root: None, episodes: Some(dir.clone()) }.episodes(&a.split, None)?;
+        if extra.is_empty() {
+            bail!("--extra-episodes {}: no episodes of split {}", dir.display(), a.split);
+        }
+        eprintln!("train: {} episodes of {} from {}", extra.len(), a.split, dir.display());
+        train_eps.extend(extra);
+    }
     let words = WordVocab::build(&train_eps);
     let mut model = Config::preset(&a.preset, words.len()).with_context(|| format!("unknown preset {:?} (cpu, et-base)", a.preset))?;
     (model.vis_cells, model.vis_channels) = (bb_cfg.cells(), bb_cfg.feature_channels());
