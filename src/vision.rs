@@ -9,6 +9,8 @@
 //! trained to see, read exactly off [`oracle_frame`]s (each cell's class shares and mean depth), so an
 //! E.T. trained on them shows how far perfect vision would take the policy.
 
+use std::sync::OnceLock;
+
 use candle_core::{DType, Device, Module, Result, Tensor, D};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
@@ -64,18 +66,21 @@ impl BackboneConfig {
 /// channels-last maps, as one matmul: the padded input folded space-to-depth (each 2x2 block one cell of
 /// 4 * c_in channels), its four 2x2 shifts side by side (im2col), times the kernel rearranged to match.
 /// Its backward is two matmuls; candle's conv2d backward on CPU took nearly all of pretrain-vision's time.
-/// Inference keeps candle's conv2d: its forward is faster than the folding's strided copies (feature
-/// caching took 2.3x as long through them), and the two agree to 1e-5 (tested).
+/// Inference computes candle's conv2d instead ([`Conv4x4s2::forward_planar`]): its forward is faster than the
+/// folding's strided copies (feature caching took 2.3x as long through them), and the two agree to 1e-5 (tested).
 #[derive(Debug, Clone)]
 struct Conv4x4s2 {
     /// (c_out, c_in, 4, 4), as conv2d names and lays it out.
     weight: Tensor,
     bias: Tensor,
+    /// The weights as [`Conv4x4s2::forward_planar`] multiplies them, made at its first call: only a frozen
+    /// backbone featurises frames (every caller loads a checkpoint first; training runs `forward`).
+    planar: OnceLock<(Tensor, Vec<f32>)>,
 }
 
 impl Conv4x4s2 {
     fn new(c_in: usize, c_out: usize, vb: VarBuilder) -> Result<Self> {
-        Ok(Self { weight: vb.get((c_out, c_in, 4, 4), "weight")?, bias: vb.get(c_out, "bias")? })
+        Ok(Self { weight: vb.get((c_out, c_in, 4, 4), "weight")?, bias: vb.get(c_out, "bias")?, planar: OnceLock::new() })
     }
 
     /// (N, H, W, C_in) -> (N, H/2, W/2, C_out); H and W even.
@@ -93,11 +98,60 @@ impl Conv4x4s2 {
         cols.matmul(&kernel.t()?)?.broadcast_add(&self.bias)?.reshape((n, a - 1, b - 1, c_out))
     }
 
-    /// The same convolution on (N, C_in, H, W) maps with candle's conv2d, for inference.
-    fn forward_nchw(&self, x: &Tensor) -> Result<Tensor> {
-        x.conv2d(&self.weight, 1, 2, 1, 1)?.broadcast_add(&self.bias.reshape((1, (), 1, 1))?)
+    /// The convolution and ReLU on one (C_in, H, W) map, for inference: candle's conv2d + bias + ReLU to the bit
+    /// (the feature caches were made with them), without conv2d's layout conversions and scattered copies.
+    /// conv2d gathers the taps of at most [`CONV2D_TILE`] output pixels into a (16 C_in, tile) matrix, rows in
+    /// (ky, kx, c) order, and multiplies the kernel flattened in that order by it; the same products, through
+    /// the same matmul on the same shapes, add up in the same order.
+    fn forward_planar(&self, x: &[f32], (h, w): (usize, usize)) -> Result<Vec<f32>> {
+        let (c_out, c_in) = self.weight.dims4().map(|(o, i, _, _)| (o, i))?;
+        if self.planar.get().is_none() {
+            let kernel = self.weight.permute((0, 2, 3, 1))?.contiguous()?.reshape((c_out, 16 * c_in))?;
+            let _ = self.planar.set((kernel, self.bias.to_vec1::<f32>()?));
+        }
+        let (kernel, bias) = self.planar.get().expect("set above");
+        let (oh, ow) = (h / 2, w / 2);
+        let pixels = oh * ow;
+        let mut out = vec![0f32; c_out * pixels];
+        for start in (0..pixels).step_by(CONV2D_TILE) {
+            let tile = CONV2D_TILE.min(pixels - start);
+            let mut cols = vec![0f32; 16 * c_in * tile];
+            for (r, row) in cols.chunks_exact_mut(tile).enumerate() {
+                let (ky, kx, plane) = (r / c_in / 4, r / c_in % 4, &x[r % c_in * h * w..][..h * w]);
+                // output (oy, ox) reads input (2 oy + ky - 1, 2 ox + kx - 1), zero outside (padding 1); a run
+                // of the tile's pixels on one output row at a time
+                let mut t = 0;
+                while t < tile {
+                    let (oy, ox0) = ((start + t) / ow, (start + t) % ow);
+                    let run = (ow - ox0).min(tile - t);
+                    let iy = (2 * oy + ky).wrapping_sub(1);
+                    if iy < h {
+                        // ix = 2 ox + kx - 1 falls off the left edge at ox = 0 (kx = 0), the right at ox = ow - 1 (kx = 3)
+                        let (lo, hi) = (ox0.max(usize::from(kx == 0)), (ox0 + run).min(ow - usize::from(kx == 3)));
+                        if lo < hi {
+                            let src = plane[iy * w + 2 * lo + kx - 1..].iter().step_by(2);
+                            for (v, &p) in row[t + lo - ox0..t + hi - ox0].iter_mut().zip(src) {
+                                *v = p;
+                            }
+                        }
+                    }
+                    t += run;
+                }
+            }
+            let prod = kernel.matmul(&Tensor::from_vec(cols, (16 * c_in, tile), &Device::Cpu)?)?.flatten_all()?.to_vec1::<f32>()?;
+            for (c, (got, b)) in prod.chunks_exact(tile).zip(bias).enumerate() {
+                for (o, &p) in out[c * pixels + start..][..tile].iter_mut().zip(got) {
+                    *o = (p + b).max(0.0);
+                }
+            }
+        }
+        Ok(out)
     }
 }
+
+/// Output pixels per matmul in candle's CPU conv2d (its `conv2d_tiled`): the tile fixes the matmul's shape,
+/// and with it the order in which its sums add up.
+const CONV2D_TILE: usize = 512;
 
 /// Four 4x4 stride-2 convolutions with ReLU.
 #[derive(Debug, Clone)]
@@ -137,13 +191,21 @@ impl Backbone {
         if self.cfg.sight == Sight::Oracle {
             return self.oracle_features(frames);
         }
-        let mut x = (self.images(frames)? - 0.5)? * 4.0;
-        for conv in &self.convs {
-            x = conv.forward_nchw(&x?)?.relu();
+        let s = self.cfg.image_size;
+        let mut data = Vec::with_capacity(frames.len() * self.cfg.cells() * self.cfg.feature_channels());
+        for f in frames {
+            // as `(images - 0.5) * 4`: candle's affine maps v to v * 1 + -0.5, then to v * 4 + 0
+            let mut x: Vec<f32> = resize_area_chw(f, s).into_iter().map(|v| (v - 0.5) * 4.0).collect();
+            let mut side = s;
+            for conv in &self.convs {
+                x = conv.forward_planar(&x, (side, side))?;
+                side /= 2;
+            }
+            // (channels, cells) -> (cells, channels)
+            let (cells, channels) = (side * side, self.cfg.feature_channels());
+            data.extend((0..cells * channels).map(|i| x[i % channels * cells + i / channels]));
         }
-        let x = x?;
-        let (n, c, h, w) = x.dims4()?;
-        x.reshape((n, c, h * w))?.transpose(1, 2)?.to_dtype(DType::F16)?.to_dtype(DType::F32)
+        Tensor::from_vec(data, (frames.len(), self.cfg.cells(), self.cfg.feature_channels()), &Device::Cpu)?.to_dtype(DType::F16)?.to_dtype(DType::F32)
     }
 
     /// Oracle frames -> each cell's class shares and mean depth (over [`MAX_DEPTH`]), as [`features`](Self::features).
@@ -162,24 +224,17 @@ impl Backbone {
         Tensor::from_vec(data, (frames.len(), grid * grid, classes + 1), &Device::Cpu)?.to_dtype(DType::F16)?.to_dtype(DType::F32)
     }
 
-    /// Area-resize and stack frames into (N, 3, S, S) f32 in [0, 1].
-    pub fn images(&self, frames: &[&Frame]) -> Result<Tensor> {
-        let s = self.cfg.image_size;
-        let mut data = Vec::with_capacity(frames.len() * 3 * s * s);
-        for f in frames {
-            data.extend(resize_area_chw(f, s));
-        }
-        Tensor::from_vec(data, (frames.len(), 3, s, s), &Device::Cpu)
-    }
 }
 
 /// Box-filter resize of an RGB frame to s x s, channels first, values in [0, 1].
 pub fn resize_area_chw(f: &Frame, s: usize) -> Vec<f32> {
+    let span = |o: usize, len: usize| (o * len / s, ((o + 1) * len / s).max(o * len / s + 1));
+    // the columns' spans once, not per pixel: integer divisions cost more than the pixels' sums
+    let cols: Vec<(usize, usize)> = (0..s).map(|ox| span(ox, f.width)).collect();
     let mut out = vec![0f32; 3 * s * s];
     for oy in 0..s {
-        let (y0, y1) = (oy * f.height / s, ((oy + 1) * f.height / s).max(oy * f.height / s + 1));
-        for ox in 0..s {
-            let (x0, x1) = (ox * f.width / s, ((ox + 1) * f.width / s).max(ox * f.width / s + 1));
+        let (y0, y1) = span(oy, f.height);
+        for (ox, &(x0, x1)) in cols.iter().enumerate() {
             let mut acc = [0u32; 3];
             for y in y0..y1 {
                 let row = &f.rgb[(y * f.width + x0) * 3..(y * f.width + x1) * 3];
@@ -525,6 +580,11 @@ fn soft_cross_entropy(logits: &Tensor, shares: &Tensor) -> Result<Tensor> {
 mod tests {
     use super::*;
 
+    /// The convolution through candle's conv2d, (N, C_in, H, W) -> (N, C_out, H/2, W/2).
+    fn conv2d(conv: &Conv4x4s2, x: &Tensor) -> Tensor {
+        x.conv2d(&conv.weight, 1, 2, 1, 1).unwrap().broadcast_add(&conv.bias.reshape((1, (), 1, 1)).unwrap()).unwrap()
+    }
+
     #[test]
     fn conv_as_one_matmul_is_candles_conv2d_and_trains() {
         let dev = Device::Cpu;
@@ -532,7 +592,7 @@ mod tests {
         let conv = Conv4x4s2::new(3, 5, crate::nn::var_builder(&vm)).unwrap();
         crate::nn::init_seeded(&vm, 7, |_, _| crate::nn::Init::Uniform(0.5)).unwrap();
         let x = Tensor::rand(-1f32, 1., (2, 3, 10, 14), &dev).unwrap();
-        let want = conv.forward_nchw(&x).unwrap();
+        let want = conv2d(&conv, &x);
         let got = conv.forward(&x.permute((0, 2, 3, 1)).unwrap()).unwrap().permute((0, 3, 1, 2)).unwrap();
         assert_eq!(got.dims(), &[2, 5, 5, 7]);
         let diff = (got - &want).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
@@ -542,6 +602,41 @@ mod tests {
             let g = grads.get(&var).unwrap_or_else(|| panic!("{name} gets no gradient"));
             assert!(g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() > 0.0, "{name}");
         }
+    }
+
+    #[test]
+    fn features_are_candles_conv2d_features_to_the_bit() {
+        // the feature caches were made through candle's conv2d, batches of 32 frames, and are checked exactly
+        let vm = candle_nn::VarMap::new();
+        let bb = Backbone::new(&BackboneConfig::default(), crate::nn::var_builder(&vm)).unwrap();
+        // PyTorch's init with non-zero biases
+        crate::nn::init_seeded(&vm, 3, |n, d| if n.ends_with("bias") { crate::nn::Init::Uniform(0.1) } else { init_rule(n, d) }).unwrap();
+        let mut state = 12345u64;
+        let frames: Vec<Frame> = (0..3)
+            .map(|k| Frame {
+                width: 300,
+                height: 300,
+                rgb: (0..300 * 300 * 3)
+                    .map(|i| {
+                        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                        // noise, then smooth gradients (how renders look)
+                        if k == 0 { (state >> 56) as u8 } else { ((i / 3 % 300 + k * i / 900) % 256) as u8 }
+                    })
+                    .collect(),
+            })
+            .collect();
+        let refs: Vec<&Frame> = frames.iter().collect();
+        let s = bb.cfg.image_size;
+        let images: Vec<f32> = refs.iter().flat_map(|f| resize_area_chw(f, s)).collect();
+        let mut x = ((Tensor::from_vec(images, (3, 3, s, s), &Device::Cpu).unwrap() - 0.5).unwrap() * 4.0).unwrap();
+        for conv in &bb.convs {
+            x = conv2d(conv, &x).relu().unwrap();
+        }
+        let want = x.reshape((3, 64, 49)).unwrap().transpose(1, 2).unwrap().to_dtype(DType::F16).unwrap().to_dtype(DType::F32).unwrap();
+        let want = want.to_vec3::<f32>().unwrap();
+        assert_eq!(bb.features(&refs).unwrap().to_vec3::<f32>().unwrap(), want);
+        assert_eq!(bb.features(&refs[1..2]).unwrap().to_vec3::<f32>().unwrap()[0], want[1]);
+        assert!(want.iter().flatten().flatten().any(|&v| v > 0.0));
     }
 
     #[test]
