@@ -4,7 +4,8 @@ One Bridge owns one controller (the stub `sim_bridge.Controller` or real
 AI2-THOR through `sim_bridge.thor`) and keeps its last event. Each call returns
 plain data that is cheap to cross into Rust:
 
-- reset(scene) / step(action_json) -> the event's metadata as a JSON string;
+- reset(scene) / step(action_json) -> the event's metadata dict, which Rust reads only the keys of that
+  it keeps (serialising all of it to JSON cost more than the step);
 - frame() -> the last event's RGB frame as raw HxWx3 bytes (rendered on request);
 - instances() -> (uint32 little-endian label bytes HxW, list of objectId or None
   per label), built from instance_segmentation_frame and color_to_object_id;
@@ -36,11 +37,6 @@ def make_controller(backend, width, height, alfred_root=None):
     return controller
 
 
-def _metadata_json(metadata):
-    # Compact and without the cycle check (metadata is a tree): about a fifth less time on a 50-80 KB event.
-    return json.dumps(metadata, separators=(",", ":"), check_circular=False)
-
-
 class Bridge:
     def __init__(self, backend, width=300, height=300, alfred_root=None):
         self.controller = make_controller(backend, width, height, alfred_root)
@@ -49,11 +45,11 @@ class Bridge:
 
     def reset(self, scene):
         self.event = self.controller.reset(scene)
-        return _metadata_json(self.event.metadata)
+        return self.event.metadata
 
     def step(self, action_json):
         self.event = self.controller.step(json.loads(action_json))
-        return _metadata_json(self.event.metadata)
+        return self.event.metadata
 
     def frame(self):
         return np.ascontiguousarray(self.event.frame, dtype=np.uint8).tobytes()

@@ -47,15 +47,17 @@ pub const MAX_COORDINATE: f64 = 1000.0;
 /// A finite number within [`MAX_COORDINATE`]; the error names the value, and
 /// the parser adds the file and field.
 fn coordinate<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    let v = f64::deserialize(d)?;
+    checked_coordinate(f64::deserialize(d)?).map_err(serde::de::Error::custom)
+}
+
+/// `v` where it is a finite number within [`MAX_COORDINATE`], else the error naming it.
+pub fn checked_coordinate(v: f64) -> Result<f64, String> {
     if v.is_finite() && v.abs() <= MAX_COORDINATE {
         return Ok(v);
     }
     // 1e308 prints as 309 digits with `{}`.
     let shown = if v.is_finite() && v.abs() >= 1e9 { format!("{v:e}") } else { v.to_string() };
-    Err(serde::de::Error::custom(format!(
-        "{shown} is out of range (want a finite number within ±{MAX_COORDINATE})"
-    )))
+    Err(format!("{shown} is out of range (want a finite number within ±{MAX_COORDINATE})"))
 }
 
 /// One `traj_data.json`.

@@ -12,7 +12,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Deserializer, Serialize};
 use serde_json::Value;
 
-use crate::episode::Vec3;
+use crate::episode::{checked_coordinate, Vec3};
 use crate::timing::{Span, Stopwatch, Timing};
 
 /// The parts of THOR's `event.metadata` that etclip reads; other keys are ignored.
@@ -260,7 +260,7 @@ pub use py::PySim;
 mod py {
     //! The in-process pyo3 backend.
     use pyo3::prelude::*;
-    use pyo3::types::{PyBytes, PyTracebackMethods};
+    use pyo3::types::{PyBytes, PyDict, PyList, PyTracebackMethods};
 
     use super::*;
 
@@ -282,9 +282,106 @@ mod py {
         }
     }
 
-    fn metadata(o: Bound<'_, PyAny>) -> Result<Metadata, SimError> {
-        let s: String = o.extract().map_err(|e| py_err(o.py(), e))?;
-        serde_json::from_str(&s).map_err(|e| SimError::Protocol(format!("metadata: {e}")))
+    /// The event's metadata dict read straight into [`Metadata`], as serde reads its JSON: the same keys,
+    /// defaults for those serde defaults; null reads as absent. `json.dumps` of the whole tree (about 50 KB,
+    /// most of it keys etclip never reads) took more time than the simulator's step, render included.
+    pub(super) fn metadata(o: Bound<'_, PyAny>) -> Result<Metadata, SimError> {
+        let d = as_dict(&o, "metadata")?;
+        let agent = as_dict(&required(&d, "agent")?, "agent")?;
+        Ok(Metadata {
+            last_action_success: extract(&required(&d, "lastActionSuccess")?, "lastActionSuccess")?,
+            error_message: text(&d, "errorMessage")?,
+            last_action: text(&d, "lastAction")?,
+            action_return: match get(&d, "actionReturn")? {
+                // rare (GetReachablePositions) and of any shape: through JSON
+                Some(v) => {
+                    let py = v.py();
+                    let dumps = |v| py.import("json")?.call_method1("dumps", (v,))?.extract::<String>();
+                    let json = dumps(v).map_err(|e| py_err(py, e))?;
+                    serde_json::from_str(&json).map_err(|e| SimError::Protocol(format!("metadata: actionReturn: {e}")))?
+                }
+                None => Value::Null,
+            },
+            agent: Agent {
+                position: vec3(&agent, "position")?,
+                rotation: vec3(&agent, "rotation")?,
+                camera_horizon: extract(&required(&agent, "cameraHorizon")?, "cameraHorizon")?,
+            },
+            inventory_objects: list(&d, "inventoryObjects", |o| {
+                Ok(InventoryObject { object_id: extract(&required(o, "objectId")?, "objectId")?, object_type: text(o, "objectType")? })
+            })?,
+            objects: list(&d, "objects", object)?,
+        })
+    }
+
+    /// One of `metadata.objects`; absent keys take their defaults, as `ObjectMeta`'s serde does.
+    fn object(o: &Bound<'_, PyDict>) -> Result<ObjectMeta, SimError> {
+        let flag = |key: &str| -> Result<bool, SimError> { get(o, key)?.map_or(Ok(false), |v| extract(&v, key)) };
+        let number = |key: &str| -> Result<f64, SimError> { get(o, key)?.map_or(Ok(0.0), |v| extract(&v, key)) };
+        let ids = |key: &str| -> Result<Option<Vec<String>>, SimError> { get(o, key)?.map(|v| extract(&v, key)).transpose() };
+        let vec3_or_default = |key: &str| -> Result<Vec3, SimError> { if get(o, key)?.is_some() { vec3(o, key) } else { Ok(Vec3::default()) } };
+        Ok(ObjectMeta {
+            name: text(o, "name")?,
+            object_id: text(o, "objectId")?,
+            object_type: text(o, "objectType")?,
+            visible: flag("visible")?,
+            position: vec3_or_default("position")?,
+            rotation: vec3_or_default("rotation")?,
+            distance: number("distance")?,
+            receptacle: flag("receptacle")?,
+            // ALFRED tells an absent key from a null one here
+            receptacle_object_ids: match o.contains("receptacleObjectIds").map_err(|e| py_err(o.py(), e))? {
+                true => Some(ids("receptacleObjectIds")?),
+                false => None,
+            },
+            parent_receptacles: ids("parentReceptacles")?,
+            pickupable: flag("pickupable")?,
+            openable: flag("openable")?,
+            is_open: flag("isOpen")?,
+            toggleable: flag("toggleable")?,
+            is_toggled: flag("isToggled")?,
+            sliceable: flag("sliceable")?,
+            is_sliced: flag("isSliced")?,
+            dirtyable: flag("dirtyable")?,
+            is_dirty: flag("isDirty")?,
+        })
+    }
+
+    fn as_dict<'py>(o: &Bound<'py, PyAny>, what: &str) -> Result<Bound<'py, PyDict>, SimError> {
+        o.cast::<PyDict>().cloned().map_err(|e| SimError::Protocol(format!("metadata: {what}: {e}")))
+    }
+
+    /// `key`'s value; `None` where it is absent or null.
+    fn get<'py>(d: &Bound<'py, PyDict>, key: &str) -> Result<Option<Bound<'py, PyAny>>, SimError> {
+        Ok(d.get_item(key).map_err(|e| py_err(d.py(), e))?.filter(|v| !v.is_none()))
+    }
+
+    fn required<'py>(d: &Bound<'py, PyDict>, key: &str) -> Result<Bound<'py, PyAny>, SimError> {
+        get(d, key)?.ok_or_else(|| SimError::Protocol(format!("metadata: missing field `{key}`")))
+    }
+
+    fn extract<'py, T: for<'a> FromPyObject<'a, 'py, Error = PyErr>>(v: &Bound<'py, PyAny>, key: &str) -> Result<T, SimError> {
+        v.extract().map_err(|e| SimError::Protocol(format!("metadata: {key}: {e}")))
+    }
+
+    /// A string field; absent or null reads as empty, as `null_as_default` does.
+    fn text(d: &Bound<'_, PyDict>, key: &str) -> Result<String, SimError> {
+        get(d, key)?.map_or(Ok(String::new()), |v| extract(&v, key))
+    }
+
+    fn vec3(d: &Bound<'_, PyDict>, key: &str) -> Result<Vec3, SimError> {
+        let v = as_dict(&required(d, key)?, key)?;
+        let axis = |a: &str| -> Result<f64, SimError> {
+            checked_coordinate(extract(&required(&v, a)?, a)?).map_err(|e| SimError::Protocol(format!("metadata: {key}.{a}: {e}")))
+        };
+        Ok(Vec3 { x: axis("x")?, y: axis("y")?, z: axis("z")? })
+    }
+
+    /// A list of dicts, each read by `item`; absent or null reads as empty.
+    fn list<T>(d: &Bound<'_, PyDict>, key: &str, item: impl Fn(&Bound<'_, PyDict>) -> Result<T, SimError>) -> Result<Vec<T>, SimError> {
+        let Some(v) = get(d, key)? else { return Ok(Vec::new()) };
+        let items = v.cast::<PyList>().map_err(|e| SimError::Protocol(format!("metadata: {key}: {e}")))?;
+        items.iter().map(|o| item(&as_dict(&o, key)?)).collect()
     }
 
     impl PySim {
@@ -517,5 +614,35 @@ mod tests {
         assert!(m.error_message.is_empty());
         let no_key: ObjectMeta = serde_json::from_str(r#"{"objectId":"x"}"#).unwrap();
         assert_eq!(no_key.receptacle_object_ids, None);
+    }
+
+    #[test]
+    fn metadata_dicts_read_as_their_json_parses() {
+        use pyo3::prelude::*;
+        let json = r#"{"lastActionSuccess":false,"errorMessage":"blocked","lastAction":null,"agent":{"position":{"x":1,"y":0.9,"z":2},
+            "rotation":{"x":0,"y":90,"z":0},"cameraHorizon":30},"inventoryObjects":[{"objectId":"Mug|1"}],
+            "actionReturn":[{"x":0.25,"y":0.9,"z":-0.5}],
+            "objects":[{"name":"Apple_1a2b","objectId":"Apple|+01.00|+00.90|+02.00","objectType":"Apple","visible":true,
+            "position":{"x":1,"y":0.9,"z":2},"rotation":{"x":0,"y":270,"z":0},"receptacleObjectIds":null,"parentReceptacles":null,"pickupable":true,"extra":1},
+            {"objectId":"Bowl|1","objectType":"Bowl","receptacleObjectIds":["a"],"parentReceptacles":["Sink|2"],"distance":1.5}]}"#;
+        let want = |json: &str| format!("{:?}", serde_json::from_str::<Metadata>(json).unwrap());
+        Python::attach(|py| -> PyResult<()> {
+            let loads = py.import("json")?.getattr("loads")?;
+            let dumps = py.import("json")?.getattr("dumps")?;
+            assert_eq!(format!("{:?}", py::metadata(loads.call1((json,))?).unwrap()), want(json));
+            // and every event of a stub episode
+            py.import("sys")?.getattr("path")?.call_method1("insert", (0, env!("CARGO_MANIFEST_DIR")))?;
+            let bridge = py.import("sim_bridge.bridge")?.getattr("Bridge")?.call1(("stub", 300, 300))?;
+            let mut events = vec![bridge.call_method1("reset", ("ProcFloorPlan1",))?];
+            for a in ["MoveAhead", "RotateLeft", "MoveAhead", "LookDown", "MoveAhead", "RotateRight"] {
+                events.push(bridge.call_method1("step", (format!(r#"{{"action":"{a}"}}"#),))?);
+            }
+            for meta in events {
+                let json: String = dumps.call1((&meta,))?.extract()?;
+                assert_eq!(format!("{:?}", py::metadata(meta).unwrap()), want(&json));
+            }
+            Ok(())
+        })
+        .unwrap();
     }
 }

@@ -1,4 +1,4 @@
-"""bridge.py, the layer etclip's Rust code calls: metadata as JSON, frames as raw bytes, instance labels, depth."""
+"""bridge.py, the layer etclip's Rust code calls: metadata dicts, frames as raw bytes, instance labels, depth."""
 
 import json
 
@@ -15,10 +15,10 @@ def bridge():
     b.stop()
 
 
-def test_reset_and_step_return_metadata_json(bridge):
-    meta = json.loads(bridge.reset("ProcFloorPlan1"))
-    assert "objects" in meta and "agent" in meta
-    meta = json.loads(bridge.step(json.dumps({"action": "RotateLeft", "forceAction": True})))
+def test_reset_and_step_return_the_events_metadata(bridge):
+    meta = bridge.reset("ProcFloorPlan1")
+    assert "objects" in meta and "agent" in meta and meta is bridge.event.metadata
+    meta = bridge.step(json.dumps({"action": "RotateLeft", "forceAction": True}))
     assert meta["lastActionSuccess"] is True
 
 
