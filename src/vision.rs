@@ -9,6 +9,8 @@
 //! trained to see, read exactly off [`oracle_frame`]s (each cell's class shares and mean depth), so an
 //! E.T. trained on them shows how far perfect vision would take the policy.
 
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 use std::sync::OnceLock;
 
 use candle_core::{DType, Device, Module, Result, Tensor, D};
@@ -192,20 +194,23 @@ impl Backbone {
             return self.oracle_features(frames);
         }
         let s = self.cfg.image_size;
-        let mut data = Vec::with_capacity(frames.len() * self.cfg.cells() * self.cfg.feature_channels());
-        for f in frames {
-            // as `(images - 0.5) * 4`: candle's affine maps v to v * 1 + -0.5, then to v * 4 + 0
-            let mut x: Vec<f32> = resize_area_chw(f, s).into_iter().map(|v| (v - 0.5) * 4.0).collect();
-            let mut side = s;
-            for conv in &self.convs {
-                x = conv.forward_planar(&x, (side, side))?;
-                side /= 2;
-            }
-            // (channels, cells) -> (cells, channels)
-            let (cells, channels) = (side * side, self.cfg.feature_channels());
-            data.extend((0..cells * channels).map(|i| x[i % channels * cells + i / channels]));
+        let each = frames.iter().map(|f| area_sums(f, s)).map(|(sums, counts)| self.rgb_features(&sums, &counts)).collect::<Result<Vec<_>>>()?;
+        Tensor::stack(&each, 0)
+    }
+
+    /// One RGB frame's features (cells, channels) from its [`area_sums`] at `image_size`, as [`features`](Self::features).
+    pub fn rgb_features(&self, sums: &[u32], counts: &[u32]) -> Result<Tensor> {
+        // as `(images - 0.5) * 4`: candle's affine maps v to v * 1 + -0.5, then to v * 4 + 0
+        let mut x: Vec<f32> = area_values(sums, counts).map(|v| (v - 0.5) * 4.0).collect();
+        let mut side = self.cfg.image_size;
+        for conv in &self.convs {
+            x = conv.forward_planar(&x, (side, side))?;
+            side /= 2;
         }
-        Tensor::from_vec(data, (frames.len(), self.cfg.cells(), self.cfg.feature_channels()), &Device::Cpu)?.to_dtype(DType::F16)?.to_dtype(DType::F32)
+        // (channels, cells) -> (cells, channels)
+        let (cells, channels) = (side * side, self.cfg.feature_channels());
+        let x: Vec<f32> = (0..cells * channels).map(|i| x[i % channels * cells + i / channels]).collect();
+        Tensor::from_vec(x, (cells, channels), &Device::Cpu)?.to_dtype(DType::F16)?.to_dtype(DType::F32)
     }
 
     /// Oracle frames -> each cell's class shares and mean depth (over [`MAX_DEPTH`]), as [`features`](Self::features).
@@ -228,10 +233,17 @@ impl Backbone {
 
 /// Box-filter resize of an RGB frame to s x s, channels first, values in [0, 1].
 pub fn resize_area_chw(f: &Frame, s: usize) -> Vec<f32> {
+    let (sums, counts) = area_sums(f, s);
+    area_values(&sums, &counts).collect()
+}
+
+/// An RGB frame box-filtered to s x s: each box's channel sums, channels first, and each box's pixel count
+/// (row-major). Exact integers, and all that the CNN reads of a frame.
+pub fn area_sums(f: &Frame, s: usize) -> (Vec<u32>, Vec<u32>) {
     let span = |o: usize, len: usize| (o * len / s, ((o + 1) * len / s).max(o * len / s + 1));
     // the columns' spans once, not per pixel: integer divisions cost more than the pixels' sums
     let cols: Vec<(usize, usize)> = (0..s).map(|ox| span(ox, f.width)).collect();
-    let mut out = vec![0f32; 3 * s * s];
+    let (mut sums, mut counts) = (vec![0u32; 3 * s * s], vec![0u32; s * s]);
     for oy in 0..s {
         let (y0, y1) = span(oy, f.height);
         for (ox, &(x0, x1)) in cols.iter().enumerate() {
@@ -244,13 +256,64 @@ pub fn resize_area_chw(f: &Frame, s: usize) -> Vec<f32> {
                     }
                 }
             }
-            let n = ((y1 - y0) * (x1 - x0)) as f32 * 255.0;
             for c in 0..3 {
-                out[(c * s + oy) * s + ox] = acc[c] as f32 / n;
+                sums[(c * s + oy) * s + ox] = acc[c];
             }
+            counts[oy * s + ox] = ((y1 - y0) * (x1 - x0)) as u32;
         }
     }
-    out
+    (sums, counts)
+}
+
+/// [`area_sums`] as values in [0, 1], channels first.
+fn area_values<'a>(sums: &'a [u32], counts: &'a [u32]) -> impl Iterator<Item = f32> + 'a {
+    sums.iter().zip(counts.iter().cycle()).map(|(&v, &n)| v as f32 / (n as f32 * 255.0))
+}
+
+/// A frozen backbone's features by frame, for the frames a closed loop sees again: a turn back, a refused
+/// move, and the same start poses across a split's episodes (over half of valid_unseen's frames with the
+/// shipped checkpoint). Keyed by the frame's [`area_sums`], so a hit is exact; emptied when full.
+#[derive(Default)]
+pub struct FeatureMemo {
+    seen: HashMap<(usize, usize, Vec<u32>), Tensor, BuildHasherDefault<WordHasher>>,
+}
+
+/// Frames a [`FeatureMemo`] holds: about 40 MB at 112 x 112 (the key is 150 KB).
+const MEMO_FRAMES: usize = 256;
+
+impl FeatureMemo {
+    /// The frame's RGB features (cells, channels), from the memo or `backbone`.
+    pub fn features(&mut self, backbone: &Backbone, f: &Frame) -> Result<Tensor> {
+        // the box counts follow from the frame's size
+        let (sums, counts) = area_sums(f, backbone.cfg.image_size);
+        let key = (f.width, f.height, sums);
+        if let Some(t) = self.seen.get(&key) {
+            return Ok(t.clone());
+        }
+        let features = backbone.rgb_features(&key.2, &counts)?;
+        if self.seen.len() >= MEMO_FRAMES {
+            self.seen.clear();
+        }
+        self.seen.insert(key, features.clone());
+        Ok(features)
+    }
+}
+
+/// FxHash over 8-byte words: std's SipHash of a memo key took a tenth of the CNN's time.
+#[derive(Default)]
+struct WordHasher(u64);
+
+impl Hasher for WordHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for c in bytes.chunks(8) {
+            let mut w = [0u8; 8];
+            w[..c.len()].copy_from_slice(c);
+            self.0 = (self.0.rotate_left(5) ^ u64::from_le_bytes(w)).wrapping_mul(0x517c_c1b7_2722_0a95);
+        }
+    }
+    fn finish(&self) -> u64 {
+        self.0
+    }
 }
 
 /// Share of a feature cell's patch a class needs to count as named there when scoring (2%: a sliver at a
@@ -605,7 +668,7 @@ mod tests {
     }
 
     #[test]
-    fn features_are_candles_conv2d_features_to_the_bit() {
+    fn features_are_candles_conv2d_features_to_the_bit_memo_or_not() {
         // the feature caches were made through candle's conv2d, batches of 32 frames, and are checked exactly
         let vm = candle_nn::VarMap::new();
         let bb = Backbone::new(&BackboneConfig::default(), crate::nn::var_builder(&vm)).unwrap();
@@ -636,6 +699,12 @@ mod tests {
         let want = want.to_vec3::<f32>().unwrap();
         assert_eq!(bb.features(&refs).unwrap().to_vec3::<f32>().unwrap(), want);
         assert_eq!(bb.features(&refs[1..2]).unwrap().to_vec3::<f32>().unwrap()[0], want[1]);
+        // and through the memo, a frame seen again included
+        let mut memo = FeatureMemo::default();
+        for k in [1, 0, 1, 2, 0] {
+            assert_eq!(memo.features(&bb, refs[k]).unwrap().to_vec2::<f32>().unwrap(), want[k]);
+        }
+        assert_eq!(memo.seen.len(), 3);
         assert!(want.iter().flatten().flatten().any(|&v| v > 0.0));
     }
 

@@ -12,6 +12,7 @@
 //! (see `eval::batched`). [`EtPolicy`] is one episode's view of it.
 
 use std::path::Path;
+use std::sync::Mutex;
 
 use candle_core::Tensor;
 use candle_nn::VarMap;
@@ -24,11 +25,11 @@ use crate::policy::et::{EpisodeCache, EpisodicTransformer, StepOutput};
 use crate::sim::Frame;
 use crate::timing::{Stopwatch, Timing};
 use crate::tokenize::{episode_tokens, WordVocab};
-use crate::vision::{Backbone, BackboneConfig};
+use crate::vision::{Backbone, BackboneConfig, FeatureMemo};
 use crate::vocab::{vocab, Action};
 
 /// A checkpoint's frozen backbone: a frame to the features its E.T. reads.
-pub struct EtBackbone(Backbone);
+pub struct EtBackbone(Backbone, Mutex<FeatureMemo>);
 
 impl EtBackbone {
     /// The backbone of a checkpoint folder (or a run folder's latest checkpoint), without the model.
@@ -42,12 +43,20 @@ impl EtBackbone {
         let vm = VarMap::new();
         let backbone = Backbone::new(cfg, var_builder(&vm)).map_err(err)?;
         checkpoint::load_vars(&vm, &dir.join(BACKBONE_FILE)).map_err(err)?;
-        Ok(Self(backbone))
+        Ok(Self::new(backbone))
     }
 
-    /// (cells, channels) features of one frame.
+    fn new(backbone: Backbone) -> Self {
+        Self(backbone, Mutex::default())
+    }
+
+    /// (cells, channels) features of one frame; an RGB frame seen before gives its features again.
     pub fn features(&self, frame: &Frame) -> Result<Tensor, PolicyError> {
-        self.0.features(&[frame]).and_then(|f| f.get(0)).map_err(err)
+        match self.sight() {
+            Sight::Rgb => self.1.lock().expect("feature memo poisoned").features(&self.0, frame),
+            Sight::Oracle => self.0.features(&[frame]).and_then(|f| f.get(0)),
+        }
+        .map_err(err)
     }
 
     /// The frames it reads.
@@ -174,7 +183,7 @@ impl EtPolicy {
 
     /// A policy from a model and backbone already built (`bench eval` uses an untrained one).
     pub fn new(name: String, model: EpisodicTransformer, backbone: Backbone, words: WordVocab) -> Self {
-        Self::from(EtAgent::new(name, model, EtBackbone(backbone), words))
+        Self::from(EtAgent::new(name, model, EtBackbone::new(backbone), words))
     }
 }
 
