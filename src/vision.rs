@@ -244,16 +244,21 @@ pub fn area_sums(f: &Frame, s: usize) -> (Vec<u32>, Vec<u32>) {
     // the columns' spans once, not per pixel: integer divisions cost more than the pixels' sums
     let cols: Vec<(usize, usize)> = (0..s).map(|ox| span(ox, f.width)).collect();
     let (mut sums, mut counts) = (vec![0u32; 3 * s * s], vec![0u32; s * s]);
+    // a box row's pixel rows summed first (one long loop), then each box's columns of that
+    let mut rows = vec![0u32; 3 * f.width];
     for oy in 0..s {
         let (y0, y1) = span(oy, f.height);
+        rows.fill(0);
+        for y in y0..y1 {
+            for (acc, &v) in rows.iter_mut().zip(&f.rgb[y * f.width * 3..][..f.width * 3]) {
+                *acc += v as u32;
+            }
+        }
         for (ox, &(x0, x1)) in cols.iter().enumerate() {
             let mut acc = [0u32; 3];
-            for y in y0..y1 {
-                let row = &f.rgb[(y * f.width + x0) * 3..(y * f.width + x1) * 3];
-                for px in row.chunks_exact(3) {
-                    for c in 0..3 {
-                        acc[c] += px[c] as u32;
-                    }
+            for px in rows[x0 * 3..x1 * 3].chunks_exact(3) {
+                for c in 0..3 {
+                    acc[c] += px[c];
                 }
             }
             for c in 0..3 {
@@ -271,11 +276,14 @@ fn area_values<'a>(sums: &'a [u32], counts: &'a [u32]) -> impl Iterator<Item = f
 }
 
 /// A frozen backbone's features by frame, for the frames a closed loop sees again: a turn back, a refused
-/// move, and the same start poses across a split's episodes (over half of valid_unseen's frames with the
-/// shipped checkpoint). Keyed by the frame's [`area_sums`], so a hit is exact; emptied when full.
+/// move, and the same start poses across a split's episodes (two thirds of valid_unseen's frames with the
+/// shipped checkpoint). Keyed by the frame's [`area_sums`], so a hit is exact; when full, the least
+/// recently used frame goes.
 #[derive(Default)]
 pub struct FeatureMemo {
-    seen: HashMap<(usize, usize, Vec<u32>), Tensor, BuildHasherDefault<WordHasher>>,
+    /// The features and when they were last asked for.
+    seen: HashMap<(usize, usize, Vec<u32>), (Tensor, u64), BuildHasherDefault<WordHasher>>,
+    clock: u64,
 }
 
 /// Frames a [`FeatureMemo`] holds: about 40 MB at 112 x 112 (the key is 150 KB).
@@ -287,14 +295,17 @@ impl FeatureMemo {
         // the box counts follow from the frame's size
         let (sums, counts) = area_sums(f, backbone.cfg.image_size);
         let key = (f.width, f.height, sums);
-        if let Some(t) = self.seen.get(&key) {
+        self.clock += 1;
+        if let Some((t, used)) = self.seen.get_mut(&key) {
+            *used = self.clock;
             return Ok(t.clone());
         }
         let features = backbone.rgb_features(&key.2, &counts)?;
         if self.seen.len() >= MEMO_FRAMES {
-            self.seen.clear();
+            let oldest = self.seen.values().map(|&(_, used)| used).min();
+            self.seen.retain(|_, (_, used)| Some(*used) != oldest);
         }
-        self.seen.insert(key, features.clone());
+        self.seen.insert(key, (features.clone(), self.clock));
         Ok(features)
     }
 }
@@ -706,6 +717,25 @@ mod tests {
         }
         assert_eq!(memo.seen.len(), 3);
         assert!(want.iter().flatten().flatten().any(|&v| v > 0.0));
+    }
+
+    #[test]
+    fn area_resize_averages_each_box_of_pixels() {
+        let mut state = 7u64;
+        let mut byte = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 56) as u8
+        };
+        for (width, height, s) in [(300, 300, 112), (7, 5, 3), (20, 30, 16), (3, 3, 5)] {
+            let f = Frame { width, height, rgb: (0..width * height * 3).map(|_| byte()).collect() };
+            let got = resize_area_chw(&f, s);
+            for (c, oy, ox) in (0..3).flat_map(|c| (0..s).flat_map(move |oy| (0..s).map(move |ox| (c, oy, ox)))) {
+                let (y0, y1) = (oy * height / s, ((oy + 1) * height / s).max(oy * height / s + 1));
+                let (x0, x1) = (ox * width / s, ((ox + 1) * width / s).max(ox * width / s + 1));
+                let sum: u32 = (y0..y1).flat_map(|y| (x0..x1).map(move |x| (y, x))).map(|(y, x)| f.rgb[(y * width + x) * 3 + c] as u32).sum();
+                assert_eq!(got[(c * s + oy) * s + ox], sum as f32 / (((y1 - y0) * (x1 - x0)) as f32 * 255.0));
+            }
+        }
     }
 
     #[test]
