@@ -524,6 +524,7 @@ class Renderer:
         self._layers: OrderedDict = OrderedDict()
         self.stats = {"frames": 0, "static_layers": 0}  # for the bench
         self._prim_cache: dict = {}
+        self._runs: dict = {}  # (rows, seeds, first index) -> (prims, table)
         self._looks: dict = {}  # (class, seed) -> (colour table, pattern phase)
         self._walls: dict = {}  # (room, palette) -> wall block primitives
         self._palettes: dict = {}
@@ -539,7 +540,7 @@ class Renderer:
 
     def clear(self) -> None:
         """Drop every cache (not needed for correctness: a changed scene changes the cache keys)."""
-        for c in (self._dir_cache, self._layers, self._prim_cache, self._looks, self._walls):
+        for c in (self._dir_cache, self._layers, self._prim_cache, self._runs, self._looks, self._walls):
             c.clear()
 
     def in_view(self, camera, points) -> np.ndarray:
@@ -558,7 +559,7 @@ class Renderer:
         pose = _Pose(self, view.camera)
         base = self._static_layer(view, boxes, seeds, pose)
         # the movable boxes, drawn every frame over a copy of the static layer: few and small
-        vis = self._visible(pose, self._prims(boxes, seeds, range(s, len(boxes))))
+        vis = self._visible(pose, *self._prims(boxes, seeds, s, len(boxes)))
         if self.backend == "native":  # copy, draw and convert in one go
             rgb, ids, zbuf = _native.compose(*base, vis.table if len(vis) else np.zeros((0, _ROW)), vis.order,
                                              vis.rects, vis.near, *pose.dirs, pose.o)
@@ -584,7 +585,7 @@ class Renderer:
             return base
         self.stats["static_layers"] += 1
         img, ids, zbuf = self._room(view, pose)
-        prims = self._wall_prims(view) + self._prims(boxes, seeds, range(s))
+        prims = self._wall_prims(view) + self._prims(boxes, seeds, 0, s)[0]
         self._draw_all(self._visible(pose, prims), pose, img, ids, zbuf)
         base = (img, ids, zbuf)
         _lru_put(self._layers, key, base, self.cached_poses)
@@ -621,10 +622,16 @@ class Renderer:
             _lru_put(self._dir_cache, key, d, 16)
         return d
 
-    def _prims(self, boxes, seeds, indices) -> list:
-        """Primitives of boxes[indices] (cached per row content: the same box recurs frame after frame)."""
+    def _prims(self, boxes, seeds, lo, hi) -> tuple:
+        """Primitives of boxes[lo:hi] and their table for the native drawer (None for numpy), cached per
+        run of rows (the movable boxes rarely move between frames, and a key per box cost a fifth of a
+        revisited pose's frame) and per row (the same box recurs frame after frame)."""
+        run_key = (boxes[lo:hi].tobytes(), seeds[lo:hi].tobytes(), lo)
+        run = self._runs.get(run_key)
+        if run is not None:
+            return run
         out = []
-        for i in indices:
+        for i in range(lo, hi):
             i = int(i)
             key = (boxes[i].tobytes(), int(seeds[i]), i)
             prims = self._prim_cache.get(key)
@@ -634,7 +641,11 @@ class Renderer:
                     self._prim_cache.clear()
                 self._prim_cache[key] = prims
             out.extend(prims)
-        return out
+        table = np.stack([p.row for p in out]) if out and self.backend == "native" else None
+        if len(self._runs) > 256:
+            self._runs.clear()
+        run = self._runs[run_key] = (out, table)
+        return run
 
     def _make_prims(self, inst, box, seed) -> list:
         cls = int(box[7])
@@ -676,13 +687,15 @@ class Renderer:
         row = (1 - yc / zc / self.tv) * self.height / 2 - 0.5
         return col, row
 
-    def _visible(self, pose: _Pose, prims: list) -> "_Visible":
+    def _visible(self, pose: _Pose, prims: list, table=None) -> "_Visible":
         """The primitives that reach the image, nearest first, with their screen rectangles. Boxes crossing
-        the near plane are clipped to it (their edges' crossing points bound the rectangle)."""
+        the near plane are clipped to it (their edges' crossing points bound the rectangle). `table`: the
+        prims' rows stacked, where the caller has them."""
         if not prims:
             return _Visible(prims, None, np.zeros(0, np.int64), np.zeros((0, 4), np.int64), np.zeros(0))
         if self.backend == "native":
-            table = np.stack([p.row for p in prims])
+            if table is None:
+                table = np.stack([p.row for p in prims])
             order, rects, near = _native.visible(table, pose.o, pose.right, pose.up, pose.fwd, self.tu, self.tv,
                                                  self.width, self.height)
             return _Visible(prims, table, order, rects, near)
