@@ -558,7 +558,8 @@ class Renderer:
         pose = _Pose(self, view.camera)
         shape = (self.height, self.width)
         img, ids, zbuf = np.zeros(shape, np.uint32), np.full(shape, -1, np.int16), np.full(shape, np.inf, np.float32)
-        self._draw_all(self._visible(pose, self._prims(boxes, seeds, rows)), pose, img, ids, zbuf)
+        prims = [q for r in rows for q in self._prims(boxes, seeds, int(r), int(r) + 1)[0]]
+        self._draw_all(self._visible(pose, prims), pose, img, ids, zbuf)
         return ids.astype(np.int32)
 
     # ---- caching ----------------------------------------------------------------------------------
