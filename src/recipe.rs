@@ -176,7 +176,7 @@ pub fn stages(p: &Preset, out: &Path, seed: u64, alfred_root: Option<&Path>, eva
         (false, _) => vec!["--episodes".into(), crate::embedded::episodes_dir().display().to_string()],
     };
     let cmd = |words: &[&str], extra: &[String]| -> Vec<String> {
-        words.iter().map(|w| w.to_string()).chain(data.iter().cloned()).chain(extra.iter().cloned()).collect()
+        [owned(words), data.clone(), extra.to_vec()].concat()
     };
     let vision = path("vision");
     let channels = p.vision_channels.map(|c| c.to_string()).join(",");
@@ -238,16 +238,13 @@ pub fn stages(p: &Preset, out: &Path, seed: u64, alfred_root: Option<&Path>, eva
         let demos = path("procedural");
         let plans = format!("procedural:{}", procedural_training_plans().iter().map(u32::to_string).collect::<Vec<_>>().join(","));
         let gen = ["gen", "--floor-plans", &plans, "--per-type", &p.procedural_per_type.to_string(), "--seed", &(1000 + seed).to_string(), "--seen-split", p.train_split, "--out", &demos];
-        out_stages.push(Stage { name: "procedural".into(), commands: vec![gen.iter().map(|w| w.to_string()).collect()], threads: 1 });
+        out_stages.push(Stage { name: "procedural".into(), commands: vec![owned(&gen)], threads: 1 });
         out_stages.push(Stage {
             name: "procedural-features".into(),
             commands: (0..p.shards)
                 .map(|i| {
                     let shard = format!("{i}/{}", p.shards);
-                    ["pretrain-vision", "--skip-pretrain", "--out", &vision, "--episodes", &demos, "--cache", p.train_split, "--shard", &shard, "-q"]
-                        .iter()
-                        .map(|w| w.to_string())
-                        .collect()
+                    owned(&["pretrain-vision", "--skip-pretrain", "--out", &vision, "--episodes", &demos, "--cache", p.train_split, "--shard", &shard, "-q"])
                 })
                 .collect(),
             threads: 1,
@@ -272,7 +269,7 @@ pub fn stages(p: &Preset, out: &Path, seed: u64, alfred_root: Option<&Path>, eva
             let embedded = crate::embedded::episodes_dir().display().to_string();
             // as the README's main command runs the shipped checkpoint
             let args = ["eval", "--episodes", &embedded, "--policy", &path("et"), "--workers", "2", "--resume", "-q", "--out", &path("eval/embedded")];
-            let mut command: Vec<String> = args.iter().map(|w| w.to_string()).collect();
+            let mut command = owned(&args);
             if let Some(n) = p.eval_limit {
                 command.extend(["--limit".into(), n.to_string()]);
             }
@@ -280,6 +277,10 @@ pub fn stages(p: &Preset, out: &Path, seed: u64, alfred_root: Option<&Path>, eva
         }
     }
     out_stages
+}
+
+fn owned(words: &[&str]) -> Vec<String> {
+    words.iter().map(|w| w.to_string()).collect()
 }
 
 /// The procedural floor plans a recipe may train on: every room's 30, less ALFRED's valid- and test-unseen
