@@ -16,7 +16,8 @@ use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Args)]
 pub struct RecipeArgs {
-    /// The recipe: cpu-4h (the 2-core CPU recipe: E.T.'s 20 passes over ALFRED train), cpu-3h (the earlier
+    /// The recipe: cpu-4h (the 2-core CPU recipe: E.T.'s 20 passes over ALFRED train), cpu-1h (the shipped
+    /// backbone, a third of ALFRED train and procedural demonstrations), cpu-3h (the earlier
     /// one: 6 samples per episode, corrective rollouts), cpu-3h-depth (the same with the backbone also learning
     /// depth), cpu-3h-oracle (the same on perfect vision: the vision bound), or smoke (seconds, on the
     /// embedded episodes).
@@ -70,6 +71,14 @@ pub struct Preset {
     /// recipe.json when 0, so older records still match.
     #[serde(skip_serializing_if = "is_zero")]
     pub procedural_per_type: usize,
+    /// A checkpoint whose frozen backbone the vision stage takes instead of pretraining one (None:
+    /// pretrain). Left out of recipe.json when None, as is `train_cache`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vision_from: Option<&'static str>,
+    /// Train episodes whose trajectories are cached, spread over the split (None = all); training takes
+    /// every annotation of a cached trajectory.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub train_cache: Option<usize>,
     pub train_split: &'static str,
     pub valid_splits: &'static [&'static str],
     pub epochs: usize,
@@ -101,6 +110,8 @@ impl Preset {
             corrective_noise: 0.1,
             corrective_limit: Some(2000),
             procedural_per_type: 0,
+            vision_from: None,
+            train_cache: None,
             train_split: "train",
             valid_splits: &["valid_seen", "valid_unseen"],
             epochs: 8,
@@ -124,8 +135,20 @@ impl Preset {
             epoch_length: 20_000,
             ..cpu_3h
         };
+        // What fits a working session: the shipped backbone (the cpu-3h recipe's, seed 1) instead of a
+        // vision stage, 2,000 of ALFRED's 6,569 train trajectories, the procedural demonstrations, 10 x 10,000
+        // samples.
+        let cpu_1h = Preset {
+            name: "cpu-1h",
+            vision_from: Some("checkpoints/et-cpu-3h-s1"),
+            train_cache: Some(2_000),
+            epochs: 10,
+            epoch_length: 10_000,
+            ..cpu_4h
+        };
         match name {
             "cpu-4h" => Some(cpu_4h),
+            "cpu-1h" => Some(cpu_1h),
             "cpu-3h" => Some(cpu_3h),
             // cpu-3h with a backbone that also learns each cell's depth: the candidate against the policy's
             // walks into walls (87 of 100 first failures on valid_seen are a blocked MoveAhead).
@@ -183,6 +206,8 @@ pub fn stages(p: &Preset, out: &Path, seed: u64, alfred_root: Option<&Path>, eva
     let valid = p.valid_splits.join(",");
     let mut pretrain: Vec<String> = if p.vision_oracle {
         vec!["--out".into(), vision.clone(), "--oracle".into(), "--cache".into(), valid.clone(), "-q".into()]
+    } else if let Some(from) = p.vision_from {
+        vec!["--out".into(), vision.clone(), "--backbone-from".into(), from.into(), "--cache".into(), valid.clone(), "-q".into()]
     } else {
         vec![
             "--out".into(), vision.clone(), "--split".into(), p.train_split.into(),
@@ -204,7 +229,8 @@ pub fn stages(p: &Preset, out: &Path, seed: u64, alfred_root: Option<&Path>, eva
             commands: (0..p.shards)
                 .map(|i| {
                     let shard = format!("{i}/{}", p.shards);
-                    cmd(&["pretrain-vision", "--skip-pretrain", "--out", &vision, "--cache", p.train_split, "--shard", &shard, "-q"], &[])
+                    let limit: Vec<String> = p.train_cache.map(|n| vec!["--cache-limit".into(), n.to_string()]).unwrap_or_default();
+                    cmd(&["pretrain-vision", "--skip-pretrain", "--out", &vision, "--cache", p.train_split, "--shard", &shard, "-q"], &limit)
                 })
                 .collect(),
             threads: 1,
@@ -311,7 +337,7 @@ struct Done {
 }
 
 pub fn run(a: &RecipeArgs) -> Result<()> {
-    let preset = Preset::named(&a.preset).with_context(|| format!("unknown recipe preset {:?} (cpu-4h, cpu-3h, cpu-3h-depth, cpu-3h-oracle, smoke)", a.preset))?;
+    let preset = Preset::named(&a.preset).with_context(|| format!("unknown recipe preset {:?} (cpu-4h, cpu-1h, cpu-3h, cpu-3h-depth, cpu-3h-oracle, smoke)", a.preset))?;
     let stages = stages(&preset, &a.out, a.seed, a.alfred_root.as_deref(), a.eval);
     if a.dry_run {
         for s in &stages {

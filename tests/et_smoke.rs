@@ -75,3 +75,33 @@ fn the_oracle_backbone_trains_and_evaluates_on_oracle_frames() {
     assert_eq!(manifest.backbone.sight, etclip::agent::Sight::Oracle);
     assert_eq!(manifest.model.vis_channels, etclip::vocab::vocab().object_classes.len() + 1);
 }
+
+/// `--backbone-from` takes a checkpoint's frozen backbone as it is, so a policy trained on its features
+/// reads what that checkpoint reads; a folder that is no checkpoint is named in the error.
+#[test]
+fn pretrain_vision_takes_a_shipped_checkpoints_backbone() {
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let shipped = etclip::recipe::Preset::named("cpu-1h").unwrap().vision_from.unwrap();
+    let tmp = std::env::temp_dir().join(format!("etclip-backbone-from-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    let vision = tmp.join("vision");
+    let from = repo.join(shipped);
+    let log = etclip(&[
+        "pretrain-vision", "--episodes", repo.join("episodes").to_str().unwrap(), "--split", "valid_unseen", "--out",
+        vision.to_str().unwrap(), "--backbone-from", from.to_str().unwrap(), "--cache", "valid_unseen", "--cache-limit", "2", "-q",
+    ]);
+    assert!(log.contains("parity ok"), "{log}");
+    let bytes = |p: &Path| std::fs::read(p.join("backbone.safetensors")).unwrap();
+    assert_eq!(bytes(&vision), bytes(&from));
+    let (cfg, _, _) = etclip::train::command::load_backbone(&vision).unwrap();
+    assert_eq!(cfg, etclip::policy::checkpoint::load(&from).unwrap().manifest.backbone);
+
+    let out = Command::new(env!("CARGO_BIN_EXE_etclip"))
+        .args(["pretrain-vision", "--episodes", "episodes", "--out", vision.to_str().unwrap(), "--backbone-from", "no/such/checkpoint", "-q"])
+        .current_dir(repo)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("no/such/checkpoint"), "{err}");
+    let _ = std::fs::remove_dir_all(&tmp);
+}

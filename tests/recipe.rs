@@ -45,6 +45,25 @@ fn the_oracle_recipe_is_cpu_3h_on_perfect_vision() {
     assert!(b[0].commands[0].iter().any(|w| w == "--oracle") && !a[0].commands[0].iter().any(|w| w == "--oracle"));
     assert!(serde_json::to_value(&cnn).unwrap().get("vision_oracle").is_none());
     assert!(serde_json::to_value(&cnn).unwrap().get("procedural_per_type").is_none());
+    assert!(serde_json::to_value(&cnn).unwrap().get("vision_from").is_none());
+    assert!(serde_json::to_value(&cnn).unwrap().get("train_cache").is_none());
+}
+
+/// cpu-1h takes its backbone from a checkpoint that ships with the code, and caches only part of ALFRED
+/// train; its other stages are cpu-4h's.
+#[test]
+fn the_one_hour_recipe_starts_from_a_shipped_backbone() {
+    use etclip::recipe::{stages, Preset};
+    let p = Preset::named("cpu-1h").unwrap();
+    let from = Path::new(env!("CARGO_MANIFEST_DIR")).join(p.vision_from.unwrap());
+    etclip::policy::checkpoint::load(&from).unwrap_or_else(|e| panic!("cpu-1h's backbone: {e}"));
+    let out = Path::new("runs/x");
+    let (short, long) = (stages(&p, out, 1, None, true), stages(&Preset::named("cpu-4h").unwrap(), out, 1, None, true));
+    let names = |s: &[etclip::recipe::Stage]| s.iter().map(|s| s.name.clone()).collect::<Vec<_>>();
+    assert_eq!(names(&short), names(&long));
+    assert!(short[0].commands[0].windows(2).any(|w| w[0] == "--backbone-from" && w[1] == p.vision_from.unwrap()));
+    assert!(short[1].commands.iter().all(|c| c.windows(2).any(|w| w == ["--cache-limit", "2000"])));
+    assert_eq!(short[2..short.len() - 4], long[2..long.len() - 4]);
 }
 
 /// cpu-4h's procedural demonstrations come from seen floor plans only: none of the embedded episodes'

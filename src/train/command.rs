@@ -129,6 +129,10 @@ pub struct PretrainVisionArgs {
     /// bounds what better vision can give.
     #[arg(long, conflicts_with = "skip_pretrain")]
     pub oracle: bool,
+    /// No pretraining: take the frozen backbone of this checkpoint (e.g. a shipped one), then cache as
+    /// usual, so that a policy trained here reads the same features as that checkpoint's.
+    #[arg(long, value_name = "CHECKPOINT", conflicts_with_all = ["skip_pretrain", "oracle"])]
+    pub backbone_from: Option<PathBuf>,
     /// Splits whose expert-frame features are cached with the frozen backbone (comma-separated).
     #[arg(long, value_delimiter = ',', default_value = "train,valid_seen,valid_unseen")]
     pub cache: Vec<String>,
@@ -214,6 +218,11 @@ pub fn pretrain_vision(a: &PretrainVisionArgs) -> Result<()> {
     if a.oracle {
         candle_nn::VarMap::new().save(a.out.join(checkpoint::BACKBONE_FILE))?;
         std::fs::write(a.out.join(BACKBONE_CONFIG), serde_json::to_string_pretty(&BackboneConfig::oracle())?)?;
+    } else if let Some(from) = &a.backbone_from {
+        let ck = checkpoint::load(from)?;
+        std::fs::copy(ck.dir.join(checkpoint::BACKBONE_FILE), a.out.join(checkpoint::BACKBONE_FILE))
+            .with_context(|| format!("copying {}'s backbone", ck.dir.display()))?;
+        std::fs::write(a.out.join(BACKBONE_CONFIG), serde_json::to_string_pretty(&ck.manifest.backbone)?)?;
     } else if !a.skip_pretrain {
         let start = std::time::Instant::now();
         let channels = a.channels.as_slice().try_into().map_err(|_| anyhow::anyhow!("--channels takes four widths, got {:?}", a.channels))?;
