@@ -135,12 +135,12 @@ impl Preset {
             epoch_length: 20_000,
             ..cpu_3h
         };
-        // What fits a working session: the shipped backbone (the cpu-3h recipe's, seed 1) instead of a
-        // vision stage, 2,000 of ALFRED's 6,569 train trajectories, the procedural demonstrations, 10 x 10,000
+        // What fits a working session: instead of a vision stage, the backbone shipped in the checkpoint this
+        // recipe makes (the cpu-3h recipe's, seed 1, byte for byte), 2,000 of ALFRED's 6,569 train trajectories, the procedural demonstrations, 10 x 10,000
         // samples.
         let cpu_1h = Preset {
             name: "cpu-1h",
-            vision_from: Some("checkpoints/et-cpu-3h-s1"),
+            vision_from: Some("checkpoints/et-cpu-1h-s1"),
             train_cache: Some(2_000),
             epochs: 10,
             epoch_length: 10_000,
@@ -292,9 +292,8 @@ pub fn stages(p: &Preset, out: &Path, seed: u64, alfred_root: Option<&Path>, eva
             out_stages.push(Stage { name: format!("eval-{split}"), commands: vec![cmd(&args, &extra)], threads: 1 });
         }
         if p.procedural_per_type > 0 {
-            let embedded = crate::embedded::episodes_dir().display().to_string();
-            // as the README's main command runs the shipped checkpoint
-            let args = ["eval", "--episodes", &embedded, "--policy", &path("et"), "--workers", "2", "--resume", "-q", "--out", &path("eval/embedded")];
+            // as the README's main command runs the shipped checkpoint: no data flag means the embedded episodes
+            let args = ["eval", "--policy", &path("et"), "--workers", "2", "--resume", "-q", "--out", &path("eval/embedded")];
             let mut command = owned(&args);
             if let Some(n) = p.eval_limit {
                 command.extend(["--limit".into(), n.to_string()]);

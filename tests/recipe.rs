@@ -82,4 +82,6 @@ fn procedural_demonstrations_stay_off_the_unseen_floor_plans() {
     let train = &s.iter().find(|s| s.name == "train").unwrap().commands[0];
     assert!(train.windows(2).any(|w| w[0] == "--extra-episodes" && w[1] == "runs/x/procedural"));
     assert_eq!(s.last().unwrap().name, "eval-embedded");
+    // recipe.json records these commands: nothing in them depends on where the checkout lies
+    assert!(s.iter().flat_map(|s| &s.commands).flatten().all(|w| !w.starts_with('/')), "{s:?}");
 }

@@ -87,6 +87,18 @@ fn shipped_checkpoints_score_what_scores_json_and_the_readme_say() {
     }
 }
 
+/// A learned policy: on the embedded checks (which the test above reruns) the shipped checkpoint does some
+/// episodes; the random policy does none of the 84.
+#[test]
+fn shipped_checkpoints_do_some_embedded_episodes() {
+    for dir in shipped() {
+        let s = scores(&dir);
+        let embedded: Vec<&Value> = s["checks"].as_array().unwrap().iter().filter(|c| c["name"].as_str().unwrap().starts_with("embedded")).collect();
+        let done = embedded.iter().flat_map(|c| c["episodes"].as_array().unwrap()).filter(|e| e["success"] == true).count();
+        assert!(!embedded.is_empty() && done > 0, "{}: {done} embedded check episodes succeed", dir.display());
+    }
+}
+
 #[test]
 fn debug_steps_an_embedded_episode_with_each_shipped_checkpoint() {
     for dir in shipped() {

@@ -3,14 +3,14 @@ model and backbone weights; no optimiser state), and scores.json with where it c
 preset, seed, stage commands and wall times, the code version), its scores on the recipe's evaluations,
 and the per-episode outcomes of a few short evaluations that tests/shipped_checkpoint.rs reruns.
 
-    python3 tools/ship_checkpoint.py runs/cpu3h-s1 --name et-cpu-3h-s1 [--check-every 69]
+    python3 tools/ship_checkpoint.py runs/cpu1h-s1 --name et-cpu-1h-s1 [--check-every 69]
 
 When the evaluator changes, a shipped checkpoint is scored again in place: its evaluations are taken from
 full `etclip eval` runs (one folder per split, named by it) and its checks are rerun; where it came from stays.
 
-    python3 tools/ship_checkpoint.py --rescore EVAL_DIR/valid_seen EVAL_DIR/valid_unseen --name et-cpu-3h-s1
+    python3 tools/ship_checkpoint.py --rescore EVAL_DIR/valid_seen EVAL_DIR/valid_unseen --name et-cpu-1h-s1
 
-The checks: the embedded episodes' valid_unseen split always; ALFRED's valid_seen and valid_unseen where
+The checks: both of the embedded episodes' splits always; ALFRED's valid_seen and valid_unseen where
 ALFRED_ROOT (else ../shared/alfred) exists. Each records its `etclip eval` arguments, so the test runs
 exactly what made it.
 """
@@ -34,8 +34,9 @@ SCORES = ["episodes", "errors", "sr", "gc", "plw_sr", "plw_gc"]
 def checks(every):
     """Every `every`-th episode of a split (`--shard 0/N` deals round-robin), so a check spans its floor plans."""
     env = ["--obstruction-fix", "--max-steps", "1000"]
-    # 14 trajectories x 3 annotations: annotation 0 of each
-    yield "embedded valid_unseen", ["--episodes", "episodes", "--split", "valid_unseen", "--shard", "0/3", *env]
+    # 14 trajectories x 3 annotations per split: annotation 0 of each
+    for split in ["valid_seen", "valid_unseen"]:
+        yield f"embedded {split}", ["--episodes", "episodes", "--split", split, "--shard", "0/3", *env]
     if ALFRED.exists():
         for split in ["valid_seen", "valid_unseen"]:
             yield f"ALFRED {split}", ["--alfred", "--split", split, "--shard", f"0/{every}", *env]
