@@ -136,8 +136,8 @@ impl Preset {
             ..cpu_3h
         };
         // What fits a working session: instead of a vision stage, the backbone shipped in the checkpoint this
-        // recipe makes (the cpu-3h recipe's, seed 1, byte for byte), 2,000 of ALFRED's 6,569 train trajectories, the procedural demonstrations, 10 x 10,000
-        // samples.
+        // recipe makes (the cpu-3h recipe's, seed 1, byte for byte); 2,000 of ALFRED's 6,569 train
+        // trajectories, the procedural demonstrations, 10 x 10,000 samples.
         let cpu_1h = Preset {
             name: "cpu-1h",
             vision_from: Some("checkpoints/et-cpu-1h-s1"),
@@ -222,6 +222,7 @@ pub fn stages(p: &Preset, out: &Path, seed: u64, alfred_root: Option<&Path>, eva
     if p.vision_depth_weight > 0.0 {
         pretrain.extend(["--depth-weight".into(), p.vision_depth_weight.to_string()]);
     }
+    let train_limit: Vec<String> = p.train_cache.map(|n| vec!["--cache-limit".into(), n.to_string()]).unwrap_or_default();
     let mut out_stages = vec![
         Stage { name: "vision".into(), commands: vec![cmd(&["pretrain-vision"], &pretrain)], threads: 2 },
         Stage {
@@ -229,8 +230,7 @@ pub fn stages(p: &Preset, out: &Path, seed: u64, alfred_root: Option<&Path>, eva
             commands: (0..p.shards)
                 .map(|i| {
                     let shard = format!("{i}/{}", p.shards);
-                    let limit: Vec<String> = p.train_cache.map(|n| vec!["--cache-limit".into(), n.to_string()]).unwrap_or_default();
-                    cmd(&["pretrain-vision", "--skip-pretrain", "--out", &vision, "--cache", p.train_split, "--shard", &shard, "-q"], &limit)
+                    cmd(&["pretrain-vision", "--skip-pretrain", "--out", &vision, "--cache", p.train_split, "--shard", &shard, "-q"], &train_limit)
                 })
                 .collect(),
             threads: 1,

@@ -43,10 +43,10 @@ fn the_oracle_recipe_is_cpu_3h_on_perfect_vision() {
     let (a, b) = (stages(&cnn, out, 1, None, true), stages(&oracle, out, 1, None, true));
     assert_eq!(a[1..], b[1..]);
     assert!(b[0].commands[0].iter().any(|w| w == "--oracle") && !a[0].commands[0].iter().any(|w| w == "--oracle"));
-    assert!(serde_json::to_value(&cnn).unwrap().get("vision_oracle").is_none());
-    assert!(serde_json::to_value(&cnn).unwrap().get("procedural_per_type").is_none());
-    assert!(serde_json::to_value(&cnn).unwrap().get("vision_from").is_none());
-    assert!(serde_json::to_value(&cnn).unwrap().get("train_cache").is_none());
+    let record = serde_json::to_value(&cnn).unwrap();
+    for field in ["vision_oracle", "procedural_per_type", "vision_from", "train_cache"] {
+        assert!(record.get(field).is_none(), "{field}");
+    }
 }
 
 /// cpu-1h takes its backbone from a checkpoint that ships with the code, and caches only part of ALFRED
