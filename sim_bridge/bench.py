@@ -1,6 +1,6 @@
 """Speed benchmark for the stub simulator: `python -m sim_bridge.bench`.
 
-Prints, each next to its target from issue 2: steps/s with RGB + instance segmentation at 300x300 and
+Prints, each next to its target: steps/s with RGB + instance segmentation at 300x300 and
 with rendering off, scene reset + restore time, and memory per simulator. It drives sim_bridge.Controller
 through ALFRED kitchens (train trajectories: ALFRED's scene restore, then the expert's low actions, every
 frame read) when ALFRED_ROOT or ../shared/alfred is there, else a procedural kitchen with random
@@ -26,7 +26,7 @@ import numpy as np
 from sim_bridge import render
 from sim_bridge.render import Renderer, RenderView, Room, class_names
 
-TARGETS = {"render": 500.0, "norender": 5000.0, "reset_ms": 20.0, "memory_mb": 200.0}
+TARGETS = {"render": 2000.0, "norender": 10000.0, "reset_ms": 20.0, "memory_mb": 200.0}
 
 
 # ---- a synthetic kitchen (renderer-only bench, renderer tests) ---------------------------------------

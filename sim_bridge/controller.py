@@ -24,7 +24,7 @@ import zlib
 import numpy as np
 
 from . import constants as C
-from .render import paint, rectangles
+from .render import overlay, paint, rectangles
 from .scene import Scene
 from .sources import load_scene
 from .world import World
@@ -204,9 +204,17 @@ class Event:
             self._frames = self._ctl._render(self._snap)
         return self._frames
 
+    def _frame(self, name):
+        """One of the snapshot's frames. THOR's instance map is made on its first read (Controller._unhide):
+        a step whose RGB alone is read, as a policy's navigation step, skips it."""
+        f = self._render()
+        if name not in f:
+            f[name] = self._ctl._unhide(f["view"], f["drawn"], f["ids"], self._snap)
+        return f[name]
+
     @property
     def frame(self):
-        return self._render()["rgb"]
+        return self._frame("rgb")
 
     @property
     def cv2img(self):
@@ -214,7 +222,7 @@ class Event:
 
     @property
     def depth_frame(self):
-        return self._render()["depth"]
+        return self._frame("depth")
 
     @property
     def instance_segmentation_frame(self):
@@ -229,7 +237,7 @@ class Event:
     def _painted(self, key, labels):
         f = self._render()
         if key not in f:
-            f[key] = paint(f[labels], f["colors"])  # -1 (no object) takes the last colour, black
+            f[key] = paint(self._frame(labels), f["colors"])  # -1 (no object) takes the last colour, black
         return f[key]
 
     def _color_maps(self):
@@ -254,8 +262,7 @@ class Event:
     @property
     def instance_masks(self):
         if self._masks is None:
-            f = self._render()
-            inst, ids = f["instance"], f["ids"]
+            inst, ids = self._frame("instance"), self._render()["ids"]
             self._masks = {}
             for k in np.unique(inst):  # a fixture drawn in parts has one id on several rows
                 if k >= 0:
@@ -497,14 +504,13 @@ class Controller:
         view = RenderView(boxes=boxes, seeds=seeds, static_count=static_rows, room=self._room[1],
                           palette_seed=world.scene.palette_seed, camera=(ax, ay + C.EYE_HEIGHT, az, rot, hor))
         fr = self._renderer.render(view)
-        instance = self._unhide(view, fr.instance, ids, s)
         depth = fr.depth
         if self.depth_format == DepthFormat.Millimeters:
             depth = depth * 1000.0
         elif self.depth_format == DepthFormat.Normalized:
             depth = np.clip(depth / NORMALIZED_DEPTH_RANGE, 0.0, 1.0)
-        return {"rgb": fr.rgb, "depth": depth.astype(np.float32, copy=False), "instance": instance, "drawn": fr.instance, "ids": ids,
-                "colors": colors}
+        return {"rgb": fr.rgb, "depth": depth.astype(np.float32, copy=False), "drawn": fr.instance, "ids": ids,
+                "colors": colors, "view": view}  # "instance": Event._frame makes it when read
 
     def _unhide(self, view, instance, ids, s):
         """THOR counts an object visible when a ray reaches some part of it, so a visible object always has
@@ -520,17 +526,10 @@ class Controller:
         rows = [r for r, i in enumerate(ids) if i in hidden]
         if not rows:
             return instance
-        over = self._renderer.silhouettes(view, rows)
-        cover = over >= 0
         # per object (a fixture's parts are one), not per row; the room is the last index
         index = {}
-        row_object = np.array([index.setdefault(i, len(index)) for i in ids] + [len(ids)], np.int64)
-        owner = row_object[instance]  # instance -1 picks the room's entry
-        n = len(ids) + 1
-        erased = np.bincount(owner[cover], minlength=n) == np.bincount(owner.ravel(), minlength=n)
-        erased[-1] = False
-        cover &= ~erased[owner]
-        return np.where(cover, over, instance)
+        owner = np.array([index.setdefault(i, len(index)) for i in ids] + [len(ids)], np.int64)
+        return overlay(instance, self._renderer.silhouettes(view, rows), owner, self._renderer.backend)
 
     def _box_table(self, templates):
         """RenderView rows (statics first, sliced-away objects left out; a fixture may take several rows,

@@ -1021,6 +1021,21 @@ def paint(instance: np.ndarray, colors: np.ndarray, backend: str | None = None) 
     return rgb
 
 
+def overlay(instance: np.ndarray, over: np.ndarray, owner: np.ndarray, backend: str | None = None) -> np.ndarray:
+    """`instance` (H, W) int32 with `over`'s ids drawn on it wherever over >= 0, except over an object that
+    over would cover entirely: owner[id] groups ids into objects (several rows of one fixture), and
+    owner[-1], the room's entry (instance -1), is never erased. Controller._unhide's per-pixel part."""
+    if (backend or BACKEND) == "native" and _native is not None:
+        return _native.overlay(instance, over, owner)
+    cover = over >= 0
+    of = owner[instance]  # instance -1 picks the room's entry
+    n = len(owner)
+    erased = np.bincount(of[cover], minlength=n) == np.bincount(of.ravel(), minlength=n)
+    erased[owner[-1]] = False
+    cover &= ~erased[of]
+    return np.where(cover, over, instance)
+
+
 def write_png(path, rgb: np.ndarray) -> None:
     """Write an (H, W, 3) uint8 image as PNG (for looking at frames while debugging)."""
     rgb = np.ascontiguousarray(rgb, np.uint8)

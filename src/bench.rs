@@ -73,14 +73,14 @@ pub struct BenchPolicyArgs {
 pub fn bench(cmd: &BenchCommand) -> anyhow::Result<()> {
     match cmd {
         BenchCommand::Policy(a) => {
-            let model = Config::preset(&a.preset, 2000).with_context(|| format!("unknown preset {:?}", a.preset))?;
+            let model = Config::preset(&a.preset, 2000).map_err(anyhow::Error::msg)?;
             let b = PolicyBench { model, lang_len: a.lang_len, reps: a.reps, steps: a.steps.clone(), ..Default::default() };
             run(&b)?;
             Ok(())
         }
         BenchCommand::Workers(a) => crate::eval::throughput::run(a),
         BenchCommand::Clip(a) => {
-            let model = Config::preset(&a.preset, 2000).with_context(|| format!("unknown preset {:?}", a.preset))?;
+            let model = Config::preset(&a.preset, 2000).map_err(anyhow::Error::msg)?;
             Ok(crate::train::clip_bench::run(&a.bench(model))?)
         }
         BenchCommand::Eval(a) => bench_eval(a),
@@ -105,12 +105,13 @@ fn bench_eval(a: &BenchEvalArgs) -> anyhow::Result<()> {
     let tally = run_eval(&refs, &mut runner, &mut (), &[])?;
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     println!(
-        "bench eval: {} episodes of {name} ({} errored), {} backend {}x{}, policy {label}; {} decisions timed ({:.1} per episode); load average {}",
+        "bench eval: {} episodes of {name} ({} errored), {} backend {}x{}, policy {label}, {} compute threads; {} decisions timed ({:.1} per episode); load average {}",
         tally.episodes,
         tally.errors.len(),
         cfg.backend.name(),
         cfg.width,
         cfg.height,
+        std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into()),
         tally.timing.decisions,
         tally.timing.decisions as f64 / tally.episodes as f64,
         load.split(' ').take(3).collect::<Vec<_>>().join(" ")

@@ -17,9 +17,10 @@ use etclip::sim::{PySim, SimConfig};
 use etclip::{leaderboard, loader, merge, policy};
 
 fn main() -> ExitCode {
-    pin_thread_count();
+    let cli = Cli::parse();
+    pin_thread_count(&cli.command);
     keep_freed_memory();
-    match run(Cli::parse()) {
+    match run(cli) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {}", message(&e));
@@ -33,11 +34,23 @@ fn main() -> ExitCode {
 
 /// Without `RAYON_NUM_THREADS`, candle works its default thread count out again for every CPU matrix
 /// product (and our fused kernels for every op), reading /proc/cpuinfo each time: about 0.1 ms a read, 3 ms
-/// of a closed-loop decision. Setting the variable once to that same count keeps the threads and drops the
-/// reads, here and in the worker processes that inherit it.
-fn pin_thread_count() {
+/// of a closed-loop decision. Setting the variable once keeps the threads and drops the reads, here and in
+/// the worker processes that inherit it. Closed-loop commands decide one frame at a time, products too
+/// small to split: there idle threads only spin (CPU time a decision pays, and a core the other workers
+/// lack), so they default to one thread a process and scale with `--workers`; the rest take all cores.
+/// The stub's numpy arrays are as small, so OpenBLAS gets one thread too.
+fn pin_thread_count(command: &Command) {
+    use etclip::bench::BenchCommand;
+    let closed_loop = matches!(
+        command,
+        Command::Eval(_) | Command::Worker | Command::Debug(_) | Command::Replay(_) | Command::Bench(BenchCommand::Eval(_) | BenchCommand::Workers(_))
+    );
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        std::env::set_var("RAYON_NUM_THREADS", candle_core::utils::get_num_threads().to_string());
+        let n = if closed_loop { 1 } else { candle_core::utils::get_num_threads() };
+        std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+    }
+    if std::env::var_os("OPENBLAS_NUM_THREADS").is_none() {
+        std::env::set_var("OPENBLAS_NUM_THREADS", "1");
     }
 }
 

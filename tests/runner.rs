@@ -461,11 +461,13 @@ fn cli_eval_with_workers_records_every_episode() {
 fn bench_eval_times_every_phase_of_a_decision_and_needs_no_files() {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_etclip"))
         .args(["bench", "eval", "--limit", "2"])
+        .env_remove("RAYON_NUM_THREADS")
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(text.contains("untrained"), "the bench says its E.T. is untrained: {text}");
+    assert!(text.contains(", 1 compute threads;"), "a closed loop decides on one thread by default: {text}");
     for phase in ["simulator", "bridge", "backbone", "policy"] {
         let ms: f64 = text
             .lines()
@@ -474,6 +476,12 @@ fn bench_eval_times_every_phase_of_a_decision_and_needs_no_files() {
             .unwrap_or_else(|| panic!("no {phase} figure in {text}"));
         assert!(ms > 0.0, "{phase} took no time: {text}");
     }
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_etclip"))
+        .args(["bench", "eval", "--limit", "1"])
+        .env("RAYON_NUM_THREADS", "2")
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stdout).contains(", 2 compute threads;"), "the user's RAYON_NUM_THREADS wins");
 }
 
 #[test]

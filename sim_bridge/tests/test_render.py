@@ -426,6 +426,23 @@ def test_native_matches_numpy_on_alfred_expert_steps(native_only, monkeypatch, a
     _parity(views)
 
 
+def test_native_overlay_matches_numpy(native_only):
+    """The silhouettes of hidden objects drawn over a frame's instance map: random maps, objects of several
+    rows, some wholly covered (kept) and the room (-1) covered entirely (drawn over)."""
+    rng = np.random.default_rng(3)
+    for n_rows in (1, 5, 40):
+        owner = np.concatenate([np.sort(rng.integers(0, max(1, n_rows // 2), n_rows)), [n_rows]]).astype(np.int64)
+        for _ in range(20):
+            instance = rng.integers(-1, n_rows, (30, 40)).astype(np.int32)
+            over = np.where(rng.random((30, 40)) < rng.random(), rng.integers(0, n_rows, (30, 40)), -1).astype(np.int32)
+            if rng.random() < 0.3:  # one object wholly covered
+                over[instance == instance[0, 0]] = 0
+            a, b = render.overlay(instance, over, owner, "native"), render.overlay(instance, over, owner, "numpy")
+            assert a.dtype == b.dtype and np.array_equal(a, b)
+    with pytest.raises(ValueError, match="outside"):
+        render._native.overlay(np.full((2, 2), 7, np.int32), np.zeros((2, 2), np.int32), np.arange(3, dtype=np.int64))
+
+
 def test_native_rejects_bad_input(native_only):
     h = w = 4
     img, ids, z = np.zeros((h, w), np.uint32), np.zeros((h, w), np.int16), np.ones((h, w), np.float32)

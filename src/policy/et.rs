@@ -102,11 +102,19 @@ impl Config {
         }
     }
 
-    pub fn preset(name: &str, word_vocab: usize) -> Option<Self> {
+    /// Twice the CPU preset's width (d 256, 8 heads, FFN 512): between cpu and et-base, for when the
+    /// cpu preset stops fitting its own training episodes.
+    pub fn cpu_wide(word_vocab: usize) -> Self {
+        Self { d_model: 256, n_heads: 8, ffn_dim: 512, ..Self::cpu(word_vocab) }
+    }
+
+    /// A preset by the name `--preset` takes; the error lists the names.
+    pub fn preset(name: &str, word_vocab: usize) -> std::result::Result<Self, String> {
         match name {
-            "cpu" => Some(Self::cpu(word_vocab)),
-            "et-base" => Some(Self::et_base(word_vocab)),
-            _ => None,
+            "cpu" => Ok(Self::cpu(word_vocab)),
+            "cpu-wide" => Ok(Self::cpu_wide(word_vocab)),
+            "et-base" => Ok(Self::et_base(word_vocab)),
+            _ => Err(format!("unknown preset {name:?} (cpu, cpu-wide, et-base)")),
         }
     }
 

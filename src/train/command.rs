@@ -325,7 +325,7 @@ pub struct TrainArgs {
     /// Run folder: epoch_NN/ checkpoints and `latest`.
     #[arg(long)]
     pub out: PathBuf,
-    /// Model preset: cpu (default) or et-base.
+    /// Model preset: cpu (default; d 128), cpu-wide (d 256) or et-base (d 768).
     #[arg(long, default_value = "cpu")]
     pub preset: String,
     #[arg(long, default_value = "train")]
@@ -444,7 +444,7 @@ pub fn train(a: &TrainArgs) -> Result<()> {
         train_eps.extend(extra);
     }
     let words = WordVocab::build(&train_eps);
-    let mut model = Config::preset(&a.preset, words.len()).with_context(|| format!("unknown preset {:?} (cpu, et-base)", a.preset))?;
+    let mut model = Config::preset(&a.preset, words.len()).map_err(anyhow::Error::msg)?;
     (model.vis_cells, model.vis_channels) = (bb_cfg.cells(), bb_cfg.feature_channels());
     let features = a.vision.join("features");
     let mut train_set = dataset(&a.split, &train_eps, &words, &features.join(&a.split), a.cached_only)?;

@@ -3,7 +3,7 @@
 //! one description of the algorithm and the fallback; this module only takes over its inner loops:
 //! `room`, `visible`, `draw` and `unpack` mirror Renderer._room, _visible, _draw_all and _unpack;
 //! `compose` is Renderer._render's copy of the static layer, movable boxes drawn over it and conversion
-//! to the outputs; `paint` is render.paint. Built by maturin: `pip install ./sim_bridge` (see sim_bridge/pyproject.toml).
+//! to the outputs; `paint` and `overlay` are render.paint and render.overlay. Built by maturin: `pip install ./sim_bridge` (see sim_bridge/pyproject.toml).
 
 mod field;
 mod num;
@@ -156,6 +156,34 @@ fn py_compose<'py>(py: Python<'py>, img: PyReadonlyArray2<u32>, ids: PyReadonlyA
     Ok((rgb.into_pyarray(py), ids32.into_pyarray(py), depth.into_pyarray(py)))
 }
 
+/// render.overlay: `instance` with `over`'s ids drawn on it where over >= 0, except over an object
+/// (owner[id]; owner[-1] for instance -1, the room, never erased) that over would cover entirely.
+#[pyfunction(name = "overlay")]
+fn py_overlay<'py>(py: Python<'py>, instance: PyReadonlyArray2<i32>, over: PyReadonlyArray2<i32>, owner: PyReadonlyArray1<i64>)
+                   -> PyResult<Bound<'py, PyArray2<i32>>> {
+    let [h, w] = [instance.shape()[0], instance.shape()[1]];
+    if over.shape() != [h, w] {
+        return Err(bad(format!("overlay: instance {:?} and over {:?} differ", instance.shape(), over.shape())));
+    }
+    let (inst, over, owner) = (slice(&instance, "overlay instance")?, slice(&over, "overlay over")?, slice(&owner, "overlay owner")?);
+    let n = owner.len() as i64;
+    if owner.iter().any(|&o| o < 0 || o >= n) || inst.iter().any(|&i| i < -1 || i64::from(i) >= n - 1) {
+        return Err(bad(format!("overlay: an id outside the {} rows, or an owner outside 0..{n}", n - 1)));
+    }
+    // owner of a pixel: instance -1 is owner's last entry, as numpy's negative index
+    let of = |i: i32| owner[if i < 0 { (n - 1) as usize } else { i as usize }] as usize;
+    let (mut total, mut covered) = (vec![0usize; n as usize], vec![0usize; n as usize]);
+    for (&i, &o) in inst.iter().zip(over) {
+        let k = of(i);
+        total[k] += 1;
+        covered[k] += usize::from(o >= 0);
+    }
+    let room = owner[(n - 1) as usize] as usize;
+    let erased: Vec<bool> = (0..n as usize).map(|k| k != room && covered[k] == total[k]).collect();
+    let out: Vec<i32> = inst.iter().zip(over).map(|(&i, &o)| if o >= 0 && !erased[of(i)] { o } else { i }).collect();
+    Ok(Array2::from_shape_vec((h, w), out).expect("h x w").into_pyarray(py))
+}
+
 /// rgb, ids, depth of a finished frame.
 type Frame<'py> = (Bound<'py, PyArray3<u8>>, Bound<'py, PyArray2<i32>>, Bound<'py, PyArray2<f32>>);
 
@@ -208,5 +236,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(py_compose, m)?)?;
     m.add_function(wrap_pyfunction!(py_unpack, m)?)?;
     m.add_function(wrap_pyfunction!(py_paint, m)?)?;
+    m.add_function(wrap_pyfunction!(py_overlay, m)?)?;
     Ok(())
 }
