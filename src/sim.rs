@@ -265,7 +265,8 @@ pub use py::PySim;
 mod py {
     //! The in-process pyo3 backend.
     use pyo3::prelude::*;
-    use pyo3::types::{PyBytes, PyDict, PyList, PyTracebackMethods};
+    use pyo3::types::{PyBytes, PyDict, PyList, PyString, PyTracebackMethods};
+    use pyo3::intern;
 
     use super::*;
 
@@ -289,18 +290,19 @@ mod py {
 
     /// The event's metadata dict read straight into [`Metadata`], as serde reads its JSON: the same keys,
     /// defaults for those serde defaults; null reads as absent. `json.dumps` of the whole tree (about 50 KB,
-    /// most of it keys etclip never reads) took more time than the simulator's step, render included.
+    /// most of it keys etclip never reads) took more time than the simulator's step, render included. Keys
+    /// are interned Python strings (`intern!`): a `&str` key would be a new string, hashed, at every lookup.
     pub(super) fn metadata(o: Bound<'_, PyAny>) -> Result<Metadata, SimError> {
+        let py = o.py();
         let d = as_dict(&o, "metadata")?;
-        let agent = as_dict(&required(&d, "agent")?, "agent")?;
+        let agent = as_dict(&required(&d, intern!(py, "agent"))?, "agent")?;
         Ok(Metadata {
-            last_action_success: extract(&required(&d, "lastActionSuccess")?, "lastActionSuccess")?,
-            error_message: text(&d, "errorMessage")?,
-            last_action: text(&d, "lastAction")?,
-            action_return: match get(&d, "actionReturn")? {
+            last_action_success: extract(&required(&d, intern!(py, "lastActionSuccess"))?, "lastActionSuccess")?,
+            error_message: text(&d, intern!(py, "errorMessage"))?,
+            last_action: text(&d, intern!(py, "lastAction"))?,
+            action_return: match get(&d, intern!(py, "actionReturn"))? {
                 // rare (GetReachablePositions) and of any shape: through JSON
                 Some(v) => {
-                    let py = v.py();
                     let dumps = |v| py.import("json")?.call_method1("dumps", (v,))?.extract::<String>();
                     let json = dumps(v).map_err(|e| py_err(py, e))?;
                     serde_json::from_str(&json).map_err(|e| SimError::Protocol(format!("metadata: actionReturn: {e}")))?
@@ -308,82 +310,89 @@ mod py {
                 None => Value::Null,
             },
             agent: Agent {
-                position: vec3(&agent, "position")?,
-                rotation: vec3(&agent, "rotation")?,
-                camera_horizon: extract(&required(&agent, "cameraHorizon")?, "cameraHorizon")?,
+                position: vec3(&agent, intern!(py, "position"))?,
+                rotation: vec3(&agent, intern!(py, "rotation"))?,
+                camera_horizon: extract(&required(&agent, intern!(py, "cameraHorizon"))?, "cameraHorizon")?,
             },
-            inventory_objects: list(&d, "inventoryObjects", |o| {
-                Ok(InventoryObject { object_id: extract(&required(o, "objectId")?, "objectId")?, object_type: text(o, "objectType")? })
+            inventory_objects: list(&d, intern!(py, "inventoryObjects"), |o| {
+                Ok(InventoryObject {
+                    object_id: extract(&required(o, intern!(py, "objectId"))?, "objectId")?,
+                    object_type: text(o, intern!(py, "objectType"))?,
+                })
             })?,
-            objects: list(&d, "objects", object)?,
+            objects: list(&d, intern!(py, "objects"), object)?,
         })
     }
 
     /// One of `metadata.objects`; absent keys take their defaults, as `ObjectMeta`'s serde does.
     fn object(o: &Bound<'_, PyDict>) -> Result<ObjectMeta, SimError> {
-        let flag = |key: &str| -> Result<bool, SimError> { get(o, key)?.map_or(Ok(false), |v| extract(&v, key)) };
-        let number = |key: &str| -> Result<f64, SimError> { get(o, key)?.map_or(Ok(0.0), |v| extract(&v, key)) };
-        let ids = |key: &str| -> Result<Option<Vec<String>>, SimError> { get(o, key)?.map(|v| extract(&v, key)).transpose() };
-        let vec3_or_default = |key: &str| -> Result<Vec3, SimError> { if get(o, key)?.is_some() { vec3(o, key) } else { Ok(Vec3::default()) } };
+        let py = o.py();
+        let flag = |key: &Bound<'_, PyString>| -> Result<bool, SimError> { get(o, key)?.map_or(Ok(false), |v| extract(&v, key)) };
+        let ids = |key: &Bound<'_, PyString>| -> Result<Option<Vec<String>>, SimError> { get(o, key)?.map(|v| extract(&v, key)).transpose() };
+        let vec3_or_default = |key: &Bound<'_, PyString>| -> Result<Vec3, SimError> {
+            if get(o, key)?.is_some() { vec3(o, key) } else { Ok(Vec3::default()) }
+        };
+        let receptacle_ids = intern!(py, "receptacleObjectIds");
         Ok(ObjectMeta {
-            name: text(o, "name")?,
-            object_id: text(o, "objectId")?,
-            object_type: text(o, "objectType")?,
-            visible: flag("visible")?,
-            position: vec3_or_default("position")?,
-            rotation: vec3_or_default("rotation")?,
-            distance: number("distance")?,
-            receptacle: flag("receptacle")?,
+            name: text(o, intern!(py, "name"))?,
+            object_id: text(o, intern!(py, "objectId"))?,
+            object_type: text(o, intern!(py, "objectType"))?,
+            visible: flag(intern!(py, "visible"))?,
+            position: vec3_or_default(intern!(py, "position"))?,
+            rotation: vec3_or_default(intern!(py, "rotation"))?,
+            distance: get(o, intern!(py, "distance"))?.map_or(Ok(0.0), |v| extract(&v, "distance"))?,
+            receptacle: flag(intern!(py, "receptacle"))?,
             // ALFRED tells an absent key from a null one here
-            receptacle_object_ids: match o.contains("receptacleObjectIds").map_err(|e| py_err(o.py(), e))? {
-                true => Some(ids("receptacleObjectIds")?),
+            receptacle_object_ids: match o.contains(receptacle_ids).map_err(|e| py_err(py, e))? {
+                true => Some(ids(receptacle_ids)?),
                 false => None,
             },
-            parent_receptacles: ids("parentReceptacles")?,
-            pickupable: flag("pickupable")?,
-            openable: flag("openable")?,
-            is_open: flag("isOpen")?,
-            toggleable: flag("toggleable")?,
-            is_toggled: flag("isToggled")?,
-            sliceable: flag("sliceable")?,
-            is_sliced: flag("isSliced")?,
-            dirtyable: flag("dirtyable")?,
-            is_dirty: flag("isDirty")?,
+            parent_receptacles: ids(intern!(py, "parentReceptacles"))?,
+            pickupable: flag(intern!(py, "pickupable"))?,
+            openable: flag(intern!(py, "openable"))?,
+            is_open: flag(intern!(py, "isOpen"))?,
+            toggleable: flag(intern!(py, "toggleable"))?,
+            is_toggled: flag(intern!(py, "isToggled"))?,
+            sliceable: flag(intern!(py, "sliceable"))?,
+            is_sliced: flag(intern!(py, "isSliced"))?,
+            dirtyable: flag(intern!(py, "dirtyable"))?,
+            is_dirty: flag(intern!(py, "isDirty"))?,
         })
     }
 
-    fn as_dict<'py>(o: &Bound<'py, PyAny>, what: &str) -> Result<Bound<'py, PyDict>, SimError> {
+    fn as_dict<'py>(o: &Bound<'py, PyAny>, what: impl std::fmt::Display) -> Result<Bound<'py, PyDict>, SimError> {
         o.cast::<PyDict>().cloned().map_err(|e| SimError::Protocol(format!("metadata: {what}: {e}")))
     }
 
     /// `key`'s value; `None` where it is absent or null.
-    fn get<'py>(d: &Bound<'py, PyDict>, key: &str) -> Result<Option<Bound<'py, PyAny>>, SimError> {
+    fn get<'py>(d: &Bound<'py, PyDict>, key: &Bound<'py, PyString>) -> Result<Option<Bound<'py, PyAny>>, SimError> {
         Ok(d.get_item(key).map_err(|e| py_err(d.py(), e))?.filter(|v| !v.is_none()))
     }
 
-    fn required<'py>(d: &Bound<'py, PyDict>, key: &str) -> Result<Bound<'py, PyAny>, SimError> {
+    fn required<'py>(d: &Bound<'py, PyDict>, key: &Bound<'py, PyString>) -> Result<Bound<'py, PyAny>, SimError> {
         get(d, key)?.ok_or_else(|| SimError::Protocol(format!("metadata: missing field `{key}`")))
     }
 
-    fn extract<'py, T: for<'a> FromPyObject<'a, 'py, Error = PyErr>>(v: &Bound<'py, PyAny>, key: &str) -> Result<T, SimError> {
+    fn extract<'py, T: for<'a> FromPyObject<'a, 'py, Error = PyErr>>(v: &Bound<'py, PyAny>, key: impl std::fmt::Display) -> Result<T, SimError> {
         v.extract().map_err(|e| SimError::Protocol(format!("metadata: {key}: {e}")))
     }
 
     /// A string field; absent or null reads as empty, as `null_as_default` does.
-    fn text(d: &Bound<'_, PyDict>, key: &str) -> Result<String, SimError> {
+    fn text<'py>(d: &Bound<'py, PyDict>, key: &Bound<'py, PyString>) -> Result<String, SimError> {
         get(d, key)?.map_or(Ok(String::new()), |v| extract(&v, key))
     }
 
-    fn vec3(d: &Bound<'_, PyDict>, key: &str) -> Result<Vec3, SimError> {
+    fn vec3<'py>(d: &Bound<'py, PyDict>, key: &Bound<'py, PyString>) -> Result<Vec3, SimError> {
+        let py = d.py();
         let v = as_dict(&required(d, key)?, key)?;
-        let axis = |a: &str| -> Result<f64, SimError> {
+        let axis = |a: &Bound<'py, PyString>| -> Result<f64, SimError> {
             checked_coordinate(extract(&required(&v, a)?, a)?).map_err(|e| SimError::Protocol(format!("metadata: {key}.{a}: {e}")))
         };
-        Ok(Vec3 { x: axis("x")?, y: axis("y")?, z: axis("z")? })
+        Ok(Vec3 { x: axis(intern!(py, "x"))?, y: axis(intern!(py, "y"))?, z: axis(intern!(py, "z"))? })
     }
 
     /// A list of dicts, each read by `item`; absent or null reads as empty.
-    fn list<T>(d: &Bound<'_, PyDict>, key: &str, item: impl Fn(&Bound<'_, PyDict>) -> Result<T, SimError>) -> Result<Vec<T>, SimError> {
+    fn list<'py, T>(d: &Bound<'py, PyDict>, key: &Bound<'py, PyString>, item: impl Fn(&Bound<'py, PyDict>) -> Result<T, SimError>) -> Result<Vec<T>, SimError> {
         let Some(v) = get(d, key)? else { return Ok(Vec::new()) };
         let items = v.cast::<PyList>().map_err(|e| SimError::Protocol(format!("metadata: {key}: {e}")))?;
         items.iter().map(|o| item(&as_dict(&o, key)?)).collect()
