@@ -208,7 +208,7 @@ class Event:
         """One of the snapshot's frames. THOR's instance map is made on its first read (Controller._unhide):
         a step whose RGB alone is read, as a policy's navigation step, skips it."""
         f = self._render()
-        if name not in f:
+        if name == "instance" and name not in f:
             f[name] = self._ctl._unhide(f["view"], f["drawn"], f["ids"], self._snap)
         return f[name]
 
